@@ -1,0 +1,8 @@
+//! `bridge decode` for the `xbus` wires.
+
+use super::{Options, Wire};
+use anyhow::{Result, bail};
+
+pub(super) fn decode(wire: Wire, _bytes: &[u8], _opts: Options) -> Result<serde_json::Value> {
+    bail!("decoding {wire:?} is not available yet")
+}

@@ -1,0 +1,3 @@
+//! The bridge's library: everything the `bridge` binary does, so that tests can call it.
+
+pub mod decode;

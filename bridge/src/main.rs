@@ -1,0 +1,94 @@
+//! `bridge`: the program deployed on the robot PC, and its tools.
+
+use std::process::ExitCode;
+
+use bridge::decode::{self, Direction, Options, Wire};
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "bridge",
+    version,
+    about = "Human-robot collaboration bridge: Franka/Sawyer, Xsens MTw, ATI Net F/T"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Decode one captured frame (hex) of a wire and print it as JSON.
+    Decode {
+        /// Which wire the bytes come from.
+        #[arg(value_enum)]
+        wire: Wire,
+        /// The frame as hex (spaces, ':' and '0x' allowed); '-' reads it from standard input.
+        hex: String,
+        /// FCI research-interface version for `fci-tcp` (5 or 10).
+        #[arg(long)]
+        version: Option<u16>,
+        /// Request or response, for TCP wires (default: guess from the size).
+        #[arg(long, value_enum)]
+        direction: Option<Direction>,
+        /// CAN identifier of a `netft-can` frame (decimal or 0x hex).
+        #[arg(long, value_parser = parse_u32)]
+        can_id: Option<u32>,
+    },
+}
+
+fn parse_u32(s: &str) -> Result<u32, String> {
+    let r = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(h) => u32::from_str_radix(h, 16),
+        None => s.parse(),
+    };
+    r.map_err(|e| e.to_string())
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Decode {
+            wire,
+            hex,
+            version,
+            direction,
+            can_id,
+        } => {
+            let text = if hex == "-" {
+                std::io::read_to_string(std::io::stdin())?
+            } else {
+                hex
+            };
+            let bytes = decode::parse_hex(&text)?;
+            let value = decode::decode(
+                wire,
+                &bytes,
+                Options {
+                    version,
+                    direction,
+                    can_id,
+                },
+            )?;
+            println!("{}", serde_json::to_string_pretty(&value)?);
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}

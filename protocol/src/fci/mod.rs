@@ -1,0 +1,1 @@
+//! `fci` wire codec (filled by its issue).

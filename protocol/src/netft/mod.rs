@@ -1,0 +1,1 @@
+//! `netft` wire codec (filled by its issue).

@@ -1,0 +1,1 @@
+//! `sawyer` wire codec (filled by its issue).

@@ -1,0 +1,1 @@
+//! `xbus` wire codec (filled by its issue).
