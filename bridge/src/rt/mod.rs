@@ -13,5 +13,5 @@ pub use channels::{
     RingReader, RingWriter, SlotReader, SlotWriter, Stamped, latest_value, log_ring,
 };
 pub use clock::{Periodic, Wake, monotonic_ns};
-pub use setup::{RtConfig, RtSetup, apply_to_current_thread, spawn};
+pub use setup::{RtConfig, RtSetup, apply_to_current_thread, current_policy, spawn};
 pub use stats::{LoopStats, LoopSummary, Percentiles};
