@@ -56,6 +56,7 @@ fn loop_iteration_allocates_nothing() {
 
     COUNTING.store(true, Ordering::SeqCst);
     let mut last_cycle_seen = 0;
+    let mut last_command = 0.0;
     for cycle in 0..200u64 {
         let wake = timer.wait();
         ft_writer.publish(monotonic_ns(), Wrench([cycle as f64; 6]));
@@ -67,6 +68,7 @@ fn loop_iteration_allocates_nothing() {
         if cycle % 16 == 0 {
             while let Some(r) = ring_reader.pop() {
                 last_cycle_seen = r.cycle;
+                last_command = r.command[6];
             }
         }
         stats.record(
@@ -85,5 +87,6 @@ fn loop_iteration_allocates_nothing() {
     );
     assert_eq!(stats.cycles(), 200);
     assert_eq!(last_cycle_seen, 192);
+    assert!((last_command - 19.2).abs() < 1e-9);
     assert_eq!(ring_reader.dropped(), 0);
 }
