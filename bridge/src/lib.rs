@@ -1,4 +1,5 @@
 //! The bridge's library: everything the `bridge` binary does, so that tests can call it.
 
+pub mod capture;
 pub mod decode;
 pub mod rt;
