@@ -3,3 +3,4 @@
 //! A controller is `new(params)` then `step(&mut self, &Input) -> Output`; `Input` carries `dt`
 //! and every measurement, so logging the inputs is enough to replay a run bit for bit.
 //! No clocks, no I/O, nalgebra fixed-size types only.
+pub mod model;
