@@ -35,6 +35,8 @@ enum Command {
         #[arg(long, value_parser = parse_u32)]
         can_id: Option<u32>,
     },
+    /// Evaluate a robot model at one joint configuration (poses, Jacobians, M, g).
+    Model(bridge::model_cmd::ModelArgs),
 }
 
 fn parse_u32(s: &str) -> Result<u32, String> {
@@ -88,6 +90,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 },
             )?;
             println!("{}", serde_json::to_string_pretty(&value)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Model(args) => {
+            println!("{}", bridge::model_cmd::run(&args)?);
             Ok(ExitCode::SUCCESS)
         }
     }
