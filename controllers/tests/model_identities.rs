@@ -151,6 +151,23 @@ proptest! {
     }
 
     #[test]
+    fn panda_christoffel_coriolis_matrix_is_consistent(q in panda_q(), dq in panda_dq(), v in panda_dq()) {
+        let p = Panda::new(true).with_payload(example_payload(Frame::Tcp));
+        let c = p.coriolis_matrix(&q, &dq);
+        // C(q, dq)·dq is the RNEA Coriolis vector.
+        prop_assert!((c * dq - p.coriolis(&q, &dq)).abs().max() < 1e-10);
+        prop_assert!((c * v - p.coriolis_product(&q, &dq, &v)).abs().max() < 1e-10);
+        // Ṁ − 2C is skew-symmetric as a matrix (Ṁ by central differences along dq).
+        let h = 1e-6;
+        let mdot = (p.mass_matrix(&(q + dq * h)) - p.mass_matrix(&(q - dq * h))) / (2.0 * h);
+        let n = mdot - c * 2.0;
+        let asym = (n + n.transpose()).abs().max();
+        prop_assert!(asym < 1e-6, "|N + N'| = {asym:e}");
+        // Ṁ = C + Cᵀ for this factorisation.
+        prop_assert!((mdot - c - c.transpose()).abs().max() < 1e-6);
+    }
+
+    #[test]
     fn panda_payload_adds_rigid_body_terms(q in panda_q()) {
         for frame in FRAMES {
             let pl = example_payload(frame);

@@ -361,6 +361,31 @@ impl Panda {
         chain::rnea(&self.chain, &self.bodies, q, dq, &z, &Vector3::zeros())
     }
 
+    /// C(q, dq)·v for the Christoffel-symbol Coriolis matrix (the factorisation for which
+    /// Ṁ − 2C is skew-symmetric), with C(q, dq)·dq = [`Panda::coriolis`].
+    ///
+    /// The Coriolis vector c(q, dq) is a quadratic form in dq whose symmetric coefficients are
+    /// the Christoffel symbols Γ_ijk, so polarisation gives the bilinear form exactly:
+    /// C(q, dq)·v = Σ_jk Γ_ijk dq_k v_j = ½·(c(dq + v) − c(dq) − c(v)). Three RNEA passes.
+    pub fn coriolis_product(&self, q: &Joints, dq: &Joints, v: &Joints) -> Joints {
+        (self.coriolis(q, &(dq + v)) - self.coriolis(q, dq) - self.coriolis(q, v)) * 0.5
+    }
+
+    /// The Christoffel-symbol Coriolis matrix C(q, dq): C(q, dq)·dq = [`Panda::coriolis`] and
+    /// Ṁ − 2C is skew-symmetric. 15 RNEA passes; prefer [`Panda::coriolis_product`] when only
+    /// C·v is needed.
+    pub fn coriolis_matrix(&self, q: &Joints, dq: &Joints) -> JointMatrix {
+        let c_dq = self.coriolis(q, dq);
+        let mut m = JointMatrix::zeros();
+        for j in 0..7 {
+            let mut e = Joints::zeros();
+            e[j] = 1.0;
+            let col = (self.coriolis(q, &(dq + e)) - c_dq - self.coriolis(q, &e)) * 0.5;
+            m.set_column(j, &col);
+        }
+        m
+    }
+
     /// Full inverse dynamics τ = M(q)·ddq + C(q, dq)·dq + g(q) (recursive Newton–Euler).
     pub fn rnea(&self, q: &Joints, dq: &Joints, ddq: &Joints) -> Joints {
         chain::rnea(&self.chain, &self.bodies, q, dq, ddq, &gravity_vector())
