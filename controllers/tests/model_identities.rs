@@ -115,6 +115,23 @@ proptest! {
     }
 
     #[test]
+    fn sawyer_tool_offset_kinematics(q in sawyer_q(), x in -0.1..0.1_f64, z in 0.0..0.2_f64, yaw in -3.0..3.0_f64) {
+        let offset = Isometry3::new(Vector3::new(x, 0.02, z), Vector3::new(0.1, 0.0, yaw));
+        let (t, jb, jt) = sawyer::tool_kinematics(&q, &offset);
+        let want_t = sawyer::forward_kinematics(&q) * offset;
+        prop_assert!((t.to_homogeneous() - want_t.to_homogeneous()).abs().max() < 1e-12);
+        let num = numeric_jacobian(|q| sawyer::forward_kinematics(q) * offset, &q);
+        prop_assert!((jb - num).abs().max() < 1e-7);
+        let rt = t.rotation.to_rotation_matrix().into_inner().transpose();
+        prop_assert!((jt - rotate_jacobian(&jb, &rt)).abs().max() < 1e-12);
+        // The identity offset is right_hand itself.
+        let (t0, jb0, jt0) = sawyer::tool_kinematics(&q, &Isometry3::identity());
+        let (t1, jb1, jt1) = sawyer::kinematics(&q);
+        prop_assert!((t0.to_homogeneous() - t1.to_homogeneous()).abs().max() < 1e-15);
+        prop_assert!((jb0 - jb1).abs().max() < 1e-15 && (jt0 - jt1).abs().max() < 1e-15);
+    }
+
+    #[test]
     fn panda_mass_matrix_is_symmetric_positive_definite(q in panda_q()) {
         for p in [Panda::new(false), Panda::new(true), Panda::new(true).with_payload(example_payload(Frame::Tcp))] {
             let m = p.mass_matrix(&q);

@@ -120,6 +120,22 @@ pub fn jacobian_tool(q: &Joints) -> Jacobian {
     chain::jacobian_in_frame(&chain::jacobian_of_point(&f, &t.p), &t.r)
 }
 
+/// Pose, base-axes Jacobian and tool-axes Jacobian of a tool frame rigidly attached to
+/// `right_hand` (e.g. a force sensor or gripper tip), given as its pose in `right_hand`.
+pub fn tool_kinematics(
+    q: &Joints,
+    hand_to_tool: &Isometry3<f64>,
+) -> (Isometry3<f64>, Jacobian, Jacobian) {
+    let (f, hand) = hand_xf(q);
+    let tool = hand.mul(&Xf {
+        r: hand_to_tool.rotation.to_rotation_matrix().into_inner(),
+        p: hand_to_tool.translation.vector,
+    });
+    let jb = chain::jacobian_of_point(&f, &tool.p);
+    let jt = chain::jacobian_in_frame(&jb, &tool.r);
+    (tool.to_isometry(), jb, jt)
+}
+
 /// Pose, base-axes Jacobian and tool-axes Jacobian from one forward-kinematics pass.
 pub fn kinematics(q: &Joints) -> (Isometry3<f64>, Jacobian, Jacobian) {
     let (f, t) = hand_xf(q);
