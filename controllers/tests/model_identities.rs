@@ -132,6 +132,32 @@ proptest! {
     }
 
     #[test]
+    fn rpy_jacobian_is_derivative_of_rpy_angles(q in sawyer_q()) {
+        let rpy_of = |q: &Joints| {
+            controllers::model::rpy_from_rotation(sawyer::forward_kinematics(q).rotation.to_rotation_matrix().matrix())
+        };
+        let rpy = rpy_of(&q);
+        // Round trip of the angle convention.
+        let back = Rotation3::from_euler_angles(rpy.x, rpy.y, rpy.z);
+        let r = sawyer::forward_kinematics(&q).rotation.to_rotation_matrix();
+        prop_assert!((back.matrix() - r.matrix()).abs().max() < 1e-12);
+        prop_assume!(rpy.y.cos() > 0.05);
+        let ja = controllers::model::rpy_jacobian(&sawyer::jacobian_base(&q), &rpy).expect("regular");
+        let h = 1e-6;
+        for i in 0..7 {
+            let mut qp = q;
+            let mut qm = q;
+            qp[i] += h;
+            qm[i] -= h;
+            let d = rpy_of(&qp) - rpy_of(&qm);
+            // Unwrap across ±π.
+            let d = d.map(|a| (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI) / (2.0 * h);
+            let err = (ja.fixed_view::<3, 1>(3, i) - d).abs().max();
+            prop_assert!(err < 1e-5 / rpy.y.cos(), "joint {i}: {err:e}");
+        }
+    }
+
+    #[test]
     fn panda_mass_matrix_is_symmetric_positive_definite(q in panda_q()) {
         for p in [Panda::new(false), Panda::new(true), Panda::new(true).with_payload(example_payload(Frame::Tcp))] {
             let m = p.mass_matrix(&q);

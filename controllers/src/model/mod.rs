@@ -62,6 +62,38 @@ impl JointLimits {
     }
 }
 
+/// Roll-pitch-yaw angles (α, β, γ) of a rotation, R = Rz(γ)·Ry(β)·Rx(α) (fixed axes x, y, z;
+/// the URDF / ROS convention). β ∈ [−π/2, π/2], α and γ ∈ (−π, π].
+pub fn rpy_from_rotation(r: &Matrix3<f64>) -> Vector3<f64> {
+    let pitch = (-r[(2, 0)]).clamp(-1.0, 1.0).asin();
+    let roll = r[(2, 1)].atan2(r[(2, 2)]);
+    let yaw = r[(1, 0)].atan2(r[(0, 0)]);
+    Vector3::new(roll, pitch, yaw)
+}
+
+/// The matrix E(α, β, γ) with ω = E·(α̇, β̇, γ̇): angular velocity in base axes from the rates
+/// of the roll-pitch-yaw angles of [`rpy_from_rotation`]. Singular at β = ±π/2.
+pub fn rpy_rate_matrix(rpy: &Vector3<f64>) -> Matrix3<f64> {
+    let (sb, cb) = rpy.y.sin_cos();
+    let (sg, cg) = rpy.z.sin_cos();
+    Matrix3::new(cg * cb, -sg, 0.0, sg * cb, cg, 0.0, -sb, 0.0, 1.0)
+}
+
+/// Analytic Jacobian with roll-pitch-yaw orientation rows: the linear rows of the geometric
+/// base-axes Jacobian `j` and E(rpy)⁻¹·J_ω, so that d(p, α, β, γ)/dt = J_rpy·dq (paper B
+/// eq. (2) with the pose p = (position, roll, pitch, yaw)). `None` within `1e-9` of the
+/// β = ±π/2 singularity.
+pub fn rpy_jacobian(j: &Jacobian, rpy: &Vector3<f64>) -> Option<Jacobian> {
+    if rpy.y.cos().abs() < 1e-9 {
+        return None;
+    }
+    let e_inv = rpy_rate_matrix(rpy).try_inverse()?;
+    let mut out = *j;
+    out.fixed_view_mut::<3, 7>(3, 0)
+        .copy_from(&(e_inv * j.fixed_view::<3, 7>(3, 0)));
+    Some(out)
+}
+
 /// Inertial parameters of one rigid body: mass, centre of mass and inertia about the centre of
 /// mass, both expressed in the body's own frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
