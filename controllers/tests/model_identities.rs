@@ -293,3 +293,29 @@ fn hand_mass_is_the_difference_between_the_two_models_at_rest() {
     assert!((dg[1] - (-3.987816 + 1.771376)).abs() < 1e-5, "{dg}");
     assert!((dg[3] - (22.021021 - 18.573590)).abs() < 1e-5, "{dg}");
 }
+
+#[test]
+#[allow(clippy::approx_constant)] // 1.570796 is the URDF's literal right_hand yaw.
+fn link_poses_chain_to_the_end_frames() {
+    let q = Joints::from_column_slice(&[0.1, -0.5, 0.3, -2.0, 0.4, 1.8, -0.6]);
+    let p = Panda::new(true);
+    let links = p.link_poses(&q);
+    let flange = links[6] * nalgebra::Translation3::new(0.0, 0.0, 0.107);
+    let d = (flange.to_homogeneous() - p.pose_matrix(&q, Frame::Flange))
+        .abs()
+        .max();
+    assert!(d < 1e-14, "{d:e}");
+    // Joint 1 only lifts link 1 by d1 = 0.333 m and turns it by q1.
+    assert!((links[0].translation.vector - Vector3::new(0.0, 0.0, 0.333)).norm() < 1e-15);
+    assert!((links[0].rotation.angle() - 0.1).abs() < 1e-12);
+    let s = sawyer::link_poses(&q);
+    let hand = s[6]
+        * Isometry3::new(
+            Vector3::new(0.0, 0.0, sawyer::HAND_OFFSET),
+            Vector3::new(0.0, 0.0, 1.570796),
+        );
+    let d = (hand.to_homogeneous() - sawyer::forward_kinematics_matrix(&q))
+        .abs()
+        .max();
+    assert!(d < 1e-14, "{d:e}");
+}
