@@ -92,14 +92,19 @@ fn model_functions_do_not_allocate() {
     drop(v);
 }
 
-/// Runs `f` `n` times; returns ns per call and the last result.
+/// Runs `f` in 10 batches of `n` calls; returns the best batch's ns per call (the machine is
+/// shared, so the minimum is the least noisy figure) and the last result.
 fn time<T>(n: u32, mut f: impl FnMut() -> T) -> (f64, T) {
     let mut last = f();
-    let t0 = Instant::now();
-    for _ in 0..n {
-        last = black_box(f());
+    let mut best = f64::INFINITY;
+    for _ in 0..10 {
+        let t0 = Instant::now();
+        for _ in 0..n {
+            last = black_box(f());
+        }
+        best = best.min(t0.elapsed().as_nanos() as f64 / f64::from(n));
     }
-    (t0.elapsed().as_nanos() as f64 / f64::from(n), last)
+    (best, last)
 }
 
 #[test]
@@ -108,7 +113,7 @@ fn model_timing_figures_and_determinism() {
     let q = q_c();
     let dq = Joints::from_element(0.3);
     let qs = Joints::from_column_slice(&sawyer::NEUTRAL);
-    let n = 20_000;
+    let n = 5_000;
     let (t_fkj, (t, j)) = time(n, || p.pose_and_jacobian(black_box(&q), Frame::Tcp));
     let (t_m, m) = time(n, || p.mass_matrix(black_box(&q)));
     let (t_g, g) = time(n, || p.gravity(black_box(&q)));
