@@ -115,6 +115,21 @@ proptest! {
     }
 
     #[test]
+    fn panda_custom_tool_matches_named_frames_and_fd(q in panda_q(), z in 0.0..0.3_f64, yaw in -3.0..3.0_f64) {
+        let p = Panda::new(true);
+        // F_T_EE of the Franka Hand TCP reproduces Frame::Tcp.
+        let f_t_ee = Isometry3::new(Vector3::new(0.0, 0.0, 0.1034), Vector3::new(0.0, 0.0, -std::f64::consts::FRAC_PI_4));
+        let (t, jb, jt) = p.tool_kinematics(&q, &f_t_ee);
+        prop_assert!((t.to_homogeneous() - p.pose_matrix(&q, Frame::Tcp)).abs().max() < 1e-12);
+        prop_assert!((jb - p.jacobian(&q, Frame::Tcp)).abs().max() < 1e-12);
+        prop_assert!((jt - p.jacobian_tool(&q, Frame::Tcp)).abs().max() < 1e-12);
+        let off = Isometry3::new(Vector3::new(0.01, -0.02, z), Vector3::new(0.0, 0.2, yaw));
+        let (_, jb, _) = p.tool_kinematics(&q, &off);
+        let num = numeric_jacobian(|q| p.pose(q, Frame::Flange) * off, &q);
+        prop_assert!((jb - num).abs().max() < 1e-7);
+    }
+
+    #[test]
     fn sawyer_tool_offset_kinematics(q in sawyer_q(), x in -0.1..0.1_f64, z in 0.0..0.2_f64, yaw in -3.0..3.0_f64) {
         let offset = Isometry3::new(Vector3::new(x, 0.02, z), Vector3::new(0.1, 0.0, yaw));
         let (t, jb, jt) = sawyer::tool_kinematics(&q, &offset);

@@ -343,6 +343,23 @@ impl Panda {
         (t.to_isometry(), chain::jacobian_of_point(&f, &t.p))
     }
 
+    /// Pose, base-axes Jacobian and own-axes Jacobian of an arbitrary end-effector frame given
+    /// by its pose in the flange frame (libfranka's `F_T_EE`, e.g. a custom tool).
+    pub fn tool_kinematics(
+        &self,
+        q: &Joints,
+        flange_to_tool: &Isometry3<f64>,
+    ) -> (Isometry3<f64>, Jacobian, Jacobian) {
+        let (f, flange) = self.frame_xf(q, Frame::Flange);
+        let tool = flange.mul(&Xf {
+            r: flange_to_tool.rotation.to_rotation_matrix().into_inner(),
+            p: flange_to_tool.translation.vector,
+        });
+        let jb = chain::jacobian_of_point(&f, &tool.p);
+        let jt = chain::jacobian_in_frame(&jb, &tool.r);
+        (tool.to_isometry(), jb, jt)
+    }
+
     /// Joint-space inertia matrix M(q) (composite rigid body algorithm), symmetric positive
     /// definite.
     pub fn mass_matrix(&self, q: &Joints) -> JointMatrix {
