@@ -3,7 +3,9 @@
 use std::path::{Path, PathBuf};
 
 fn protos(dir: &Path, out: &mut Vec<PathBuf>) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
     for entry in entries.flatten() {
         let path = entry.path();
         if path.is_dir() {
@@ -21,7 +23,12 @@ fn main() {
     files.sort();
     let fds = protox::compile(&files, ["proto"]).expect("compile capture .proto files");
     let out = PathBuf::from(std::env::var("OUT_DIR").expect("OUT_DIR"));
-    std::fs::write(out.join("capture_descriptors.bin"), prost::Message::encode_to_vec(&fds))
-        .expect("write descriptor set");
-    prost_build::Config::new().compile_fds(fds).expect("generate prost code");
+    std::fs::write(
+        out.join("capture_descriptors.bin"),
+        prost::Message::encode_to_vec(&fds),
+    )
+    .expect("write descriptor set");
+    prost_build::Config::new()
+        .compile_fds(fds)
+        .expect("generate prost code");
 }

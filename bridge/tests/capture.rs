@@ -21,7 +21,11 @@ fn frame(i: u64) -> pb::RawFrame {
         wall_time: Some(wall_time(1_765_000_000_000_000_000 + 1_000_000 * i)),
         device: "netft".into(),
         transport: "udp".into(),
-        direction: if i % 2 == 0 { pb::Direction::Rx as i32 } else { pb::Direction::Tx as i32 },
+        direction: if i % 2 == 0 {
+            pb::Direction::Rx as i32
+        } else {
+            pb::Direction::Tx as i32
+        },
         peer: "127.0.0.1:49152".into(),
         data: (0..36).map(|b| (b as u64 + i) as u8).collect(),
     }
@@ -60,8 +64,14 @@ fn everything_written_is_read_back() {
     })
     .unwrap();
     let summary = cap.finish().unwrap();
-    assert_eq!(summary.messages[&raw_topic("netft", pb::Direction::Rx)], 500);
-    assert_eq!(summary.messages[&raw_topic("netft", pb::Direction::Tx)], 500);
+    assert_eq!(
+        summary.messages[&raw_topic("netft", pb::Direction::Rx)],
+        500
+    );
+    assert_eq!(
+        summary.messages[&raw_topic("netft", pb::Direction::Tx)],
+        500
+    );
 
     let bytes = std::fs::read(&path).unwrap();
     let (messages, error) = read_all(&bytes);
@@ -78,9 +88,18 @@ fn everything_written_is_read_back() {
     assert_eq!(raw.len(), 1000);
     assert!(raw.iter().enumerate().all(|(i, f)| *f == frame(i as u64)));
     let safety = messages.iter().find(|(t, _)| t == "/safety").unwrap();
-    assert_eq!(pb::SafetyEvent::decode(safety.1.as_slice()).unwrap().reason, "stale_input");
-    // Compressed and summarised: far smaller than the raw payloads alone would be uncompressed.
-    assert!(summary.file_bytes < 1000 * 60, "{}", summary.file_bytes);
+    assert_eq!(
+        pb::SafetyEvent::decode(safety.1.as_slice()).unwrap().reason,
+        "stale_input"
+    );
+    // Chunked, zstd-compressed and indexed: the summary lists every chunk.
+    let index = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("summary section");
+    assert!(!index.chunk_indexes.is_empty());
+    assert!(index.chunk_indexes.iter().all(|c| c.compression == "zstd"));
+    assert_eq!(index.stats.map(|s| s.message_count), Some(1002));
+    assert_eq!(summary.file_bytes, bytes.len() as u64);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -89,7 +108,10 @@ fn flushed_chunks_survive_a_crash() {
     let dir = std::env::temp_dir().join(format!("hrc-capture-crash-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("crash.mcap");
-    let opts = CaptureOptions { chunk_size: 4096, compress: true };
+    let opts = CaptureOptions {
+        chunk_size: 4096,
+        compress: true,
+    };
     let mut cap = Capture::create(&path, &opts, &run_info()).unwrap();
     for i in 0..300 {
         cap.raw_frame(&frame(i)).unwrap();
@@ -102,7 +124,10 @@ fn flushed_chunks_survive_a_crash() {
     let bytes = std::fs::read(&path).unwrap();
     std::mem::forget(cap);
     let (messages, _truncation_error) = read_all(&bytes);
-    let raw = messages.iter().filter(|(t, _)| t.starts_with("/raw/")).count();
+    let raw = messages
+        .iter()
+        .filter(|(t, _)| t.starts_with("/raw/"))
+        .count();
     assert!(raw >= 300, "only {raw} of the 300 flushed frames survived");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -28,7 +28,10 @@ pub struct CaptureOptions {
 
 impl Default for CaptureOptions {
     fn default() -> Self {
-        Self { chunk_size: 1 << 20, compress: true }
+        Self {
+            chunk_size: 1 << 20,
+            compress: true,
+        }
     }
 }
 
@@ -56,7 +59,10 @@ pub struct Capture {
 
 impl std::fmt::Debug for Capture {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Capture").field("path", &self.path).field("topics", &self.topics).finish()
+        f.debug_struct("Capture")
+            .field("path", &self.path)
+            .field("topics", &self.topics)
+            .finish()
     }
 }
 
@@ -73,7 +79,8 @@ pub fn raw_topic(device: &str, dir: pb::Direction) -> String {
 impl Capture {
     /// Creates `path` and writes the run information first (topic `/run_info`).
     pub fn create(path: &Path, options: &CaptureOptions, run_info: &pb::RunInfo) -> Result<Self> {
-        let file = File::create(path).with_context(|| format!("creating capture {}", path.display()))?;
+        let file =
+            File::create(path).with_context(|| format!("creating capture {}", path.display()))?;
         let writer = mcap::WriteOptions::new()
             .profile("")
             .library(concat!("hrc-bridge ", env!("CARGO_PKG_VERSION")))
@@ -91,7 +98,10 @@ impl Capture {
         let info = capture.channel::<pb::RunInfo>("/run_info")?;
         let now = wall_ns_of(run_info.wall_time.as_ref());
         capture.write(info, now, run_info)?;
-        capture.writer.flush().context("writing the run information")?;
+        capture
+            .writer
+            .flush()
+            .context("writing the run information")?;
         Ok(capture)
     }
 
@@ -122,7 +132,12 @@ impl Capture {
     }
 
     /// Writes `msg` on `channel` with MCAP log time `log_time_ns` (wall clock, ns).
-    pub fn write<M: Message>(&mut self, channel: ChannelId, log_time_ns: u64, msg: &M) -> Result<()> {
+    pub fn write<M: Message>(
+        &mut self,
+        channel: ChannelId,
+        log_time_ns: u64,
+        msg: &M,
+    ) -> Result<()> {
         let data = msg.encode_to_vec();
         let Some((_, seq)) = self.topics.get_mut(&channel.0) else {
             anyhow::bail!("unknown capture channel {}", channel.0);
@@ -134,7 +149,9 @@ impl Capture {
             log_time: log_time_ns,
             publish_time: log_time_ns,
         };
-        self.writer.write_to_known_channel(&header, &data).context("writing a capture message")
+        self.writer
+            .write_to_known_channel(&header, &data)
+            .context("writing a capture message")
     }
 
     /// Records one raw frame on `/raw/<device>/<rx|tx>`.
@@ -158,12 +175,20 @@ impl Capture {
     /// Writes the summary and closes the file.
     pub fn finish(mut self) -> Result<CaptureSummary> {
         self.writer.finish().context("finishing the capture")?;
-        let messages = self.topics.values().map(|(t, n)| (t.clone(), u64::from(*n))).collect();
+        let messages = self
+            .topics
+            .values()
+            .map(|(t, n)| (t.clone(), u64::from(*n)))
+            .collect();
         let file_bytes = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
-        Ok(CaptureSummary { messages, file_bytes })
+        Ok(CaptureSummary {
+            messages,
+            file_bytes,
+        })
     }
 }
 
 fn wall_ns_of(ts: Option<&prost_types::Timestamp>) -> u64 {
-    ts.map(|t| (t.seconds.max(0) as u64) * 1_000_000_000 + t.nanos.max(0) as u64).unwrap_or(0)
+    ts.map(|t| (t.seconds.max(0) as u64) * 1_000_000_000 + t.nanos.max(0) as u64)
+        .unwrap_or(0)
 }

@@ -14,7 +14,8 @@ pub mod foxglove {
 }
 
 /// The FileDescriptorSet of every capture schema (and their imports).
-pub static DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/capture_descriptors.bin"));
+pub static DESCRIPTOR_SET: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/capture_descriptors.bin"));
 
 /// A protobuf message with a fully qualified schema name.
 pub trait Named: prost::Message {
