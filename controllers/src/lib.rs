@@ -7,3 +7,4 @@
 pub mod aism;
 pub mod dnn;
 pub mod handover;
+pub mod model;
