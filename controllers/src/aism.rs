@@ -52,6 +52,16 @@ pub struct AismParams {
     /// Boundary layer `δ` of the unit vector in eq. (24): `σ / max(‖σ‖, δ)`. 0 gives the
     /// paper's discontinuous `σ/‖σ‖` (with `τ_r = 0` at `σ = 0` exactly).
     pub boundary_layer: f64,
+    /// Sampled-data layer: use `δ = max(boundary_layer, dt·λ_max{C₂M⁻¹}·ρ̂)`, the largest
+    /// change of `σ` that `τ_r` can cause in one step, so `τ_r` never pushes `σ` past 0 within a
+    /// sample. Outside the layer the law is exactly eq. (24).
+    pub sampled_data_layer: bool,
+    /// Normalisation `κ` of the weight adaptation (0 disables): every `Γⱼ` is scaled by
+    /// `1 / (1 + (dt·λ_max{C₂M⁻¹})²·ḡ/κ²)`, with `ḡ` from
+    /// [`crate::dnn::Dnn::adaptation_gain_bound`]. `(dt·λ_max)²·ḡ` bounds the per-sample
+    /// loop gain of the discrete learning loop `σ → V̂ → Φ̂ → σ`; the normalisation brakes the
+    /// learning once that gain approaches `κ²` (e.g. when the weights grow), and is ≈ 1 otherwise.
+    pub learning_normalisation: f64,
     /// The network and its adaptation law (eq. 23).
     pub dnn: DnnParams,
 }
@@ -68,6 +78,8 @@ impl Default for AismParams {
             rho_init: 0.0,
             rho_max: 30.0,
             boundary_layer: 0.0,
+            sampled_data_layer: true,
+            learning_normalisation: 4.0,
             dnn: DnnParams::default(),
         }
     }
@@ -244,7 +256,13 @@ impl Aism {
 
         // Eq. (24).
         let rho_hat = self.rho_hat;
-        let denom = sigma_norm.max(self.params.boundary_layer);
+        let gain_bound = max_singular_value(&self.c2, &m_inv);
+        let layer = if self.params.sampled_data_layer {
+            self.params.boundary_layer.max(dt * gain_bound * rho_hat)
+        } else {
+            self.params.boundary_layer
+        };
+        let denom = sigma_norm.max(layer);
         let tau_robust = if denom > 0.0 {
             sigma * (-rho_hat / denom)
         } else {
@@ -259,10 +277,16 @@ impl Aism {
 
         // Eq. (23): w = M⁻ᵀ C₂ᵀ σ (M symmetric, C₂ diagonal).
         let w = m_inv.transpose() * self.c2.component_mul(&sigma);
-        self.dnn.adapt(&fwd, &w, dt);
+        let kappa = self.params.learning_normalisation;
+        let scale = if kappa > 0.0 {
+            let loop_gain = (dt * gain_bound).powi(2) * self.dnn.adaptation_gain_bound(&fwd);
+            1.0 / (1.0 + loop_gain / (kappa * kappa))
+        } else {
+            1.0
+        };
+        self.dnn.adapt_scaled(&fwd, &w, dt, scale);
 
         // Eq. (25), explicit Euler, clamped to [0, ρ_max].
-        let gain_bound = max_singular_value(&self.c2, &m_inv);
         let rho_dot = self.params.mu
             * sigma_norm
             * gain_bound

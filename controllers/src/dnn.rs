@@ -230,6 +230,17 @@ impl<const L0: usize, const L1: usize, const L2: usize, const L3: usize> Dnn<L0,
         }
     }
 
+    /// An upper bound of `‖Σⱼ Λⱼ Γⱼ Λⱼᵀ‖₂`, the gain from `w` to `−dΦ̂/dt` under eq. (23):
+    /// `γ₂‖φ̂₂‖² + γ₁‖φ̂₁‖²‖V̂₂‖²_F + γ₀‖x‖²‖V̂₂‖²_F‖V̂₁‖²_F` (uses `|tanh'| ≤ 1`).
+    pub fn adaptation_gain_bound(&self, fwd: &Forward<L0, L1, L2, L3>) -> f64 {
+        let [g0, g1, g2] = self.params.learning_rates;
+        let v2 = self.v2.norm_squared();
+        let v1 = self.v1.norm_squared();
+        g2 * fwd.act2.norm_squared()
+            + g1 * fwd.act1.norm_squared() * v2
+            + g0 * fwd.x.norm_squared() * v2 * v1
+    }
+
     /// Paper A eq. (23), one explicit Euler step of length `dt`:
     /// `vec(V̂ⱼ) ← vec(V̂ⱼ) + dt · Proj(−Γⱼ Λⱼᵀ w)` with `w = M(q)⁻ᵀ C₂ᵀ σ`,
     /// followed by a radial clip onto `‖vec(V̂ⱼ)‖ ≤ v̄` (the discrete step can leave the ball by
@@ -238,9 +249,20 @@ impl<const L0: usize, const L1: usize, const L2: usize, const L3: usize> Dnn<L0,
     /// The minus sign makes the `Λⱼ vec(Ṽⱼ)` terms of the Lyapunov derivative (28) cancel for
     /// `Ṽⱼ = Vⱼ − V̂ⱼ` and the `σ̇` of eq. (26); eq. (23) as printed omits it (docs/paper-a.md).
     pub fn adapt(&mut self, fwd: &Forward<L0, L1, L2, L3>, w: &SVector<f64, L3>, dt: f64) {
+        self.adapt_scaled(fwd, w, dt, 1.0);
+    }
+
+    /// [`Dnn::adapt`] with every `Γⱼ` multiplied by `scale` for this step.
+    pub fn adapt_scaled(
+        &mut self,
+        fwd: &Forward<L0, L1, L2, L3>,
+        w: &SVector<f64, L3>,
+        dt: f64,
+        scale: f64,
+    ) {
         let products = self.backprop(fwd, w);
         let bound = self.params.weight_bound;
-        let [g0, g1, g2] = self.params.learning_rates;
+        let [g0, g1, g2] = self.params.learning_rates.map(|g| g * scale);
         adapt_layer(&mut self.v0, &products.layer0, g0, bound, dt);
         adapt_layer(&mut self.v1, &products.layer1, g1, bound, dt);
         adapt_layer(&mut self.v2, &products.layer2, g2, bound, dt);

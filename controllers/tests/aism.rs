@@ -137,10 +137,6 @@ struct RunStats {
     max_tau: f64,
 }
 
-/// `C₁ = C₂` scaled down on the light wrist joints (see docs/paper-a.md, "sampled-data
-/// tuning"): keeps `λ_max{C₂M⁻¹}` near 8 instead of 154 at 1 kHz.
-pub const WRIST_SCALED_C: [f64; 7] = [1.0, 1.0, 1.0, 1.0, 0.2, 0.2, 0.05];
-
 fn regulate(params: &AismParams, payload: f64, seconds: f64, settle: f64) -> RunStats {
     let mut ctrl = Aism::new(params.clone());
     let q0 = Vector7::from(Q_READY);
@@ -188,46 +184,40 @@ fn regulate(params: &AismParams, payload: f64, seconds: f64, settle: f64) -> Run
 /// crosses it by the one-step chattering amplitude; 10 % margin.
 const SIGMA_MARGIN: f64 = 1.1;
 
-fn check(params: &AismParams, payload: f64, max_joint_error: f64) {
-    let s = regulate(params, payload, 8.0, 3.0);
-    println!("payload {payload} kg, c2 {:?}: {s:?}", params.c2);
-    assert!(
-        s.final_joint_error < max_joint_error,
-        "payload {payload}: {s:?}"
-    );
-    assert!(
-        s.max_sigma_after_settling <= SIGMA_MARGIN * params.eps_sigma,
-        "payload {payload}: {s:?}"
-    );
-    assert!(s.max_rho < params.rho_max, "ρ̂ bounded: {s:?}");
-    assert!(s.max_weight_norm <= params.dnn.weight_bound + 1e-12);
-}
-
 #[test]
-fn closed_loop_paper_defaults_light_payload() {
-    check(&AismParams::default(), 0.3, 0.03);
-}
-
-#[test]
-fn closed_loop_wrist_scaled_sliding_variable_both_payloads() {
-    let params = AismParams {
-        c1: WRIST_SCALED_C,
-        c2: WRIST_SCALED_C,
-        ..AismParams::default()
-    };
-    for payload in [0.3, 1.5] {
-        check(&params, payload, 0.015);
+fn closed_loop_regulation_with_unknown_payloads() {
+    // Paper A §VI parameters; 12 s at 1 kHz, ‖σ‖ checked over the last 6 s.
+    let params = AismParams::default();
+    for (payload, max_joint_error) in [(0.3, 0.05), (1.5, 0.01)] {
+        let s = regulate(&params, payload, 12.0, 6.0);
+        println!("payload {payload} kg: {s:?}");
+        assert!(
+            s.final_joint_error < max_joint_error,
+            "payload {payload}: {s:?}"
+        );
+        assert!(
+            s.max_sigma_after_settling <= SIGMA_MARGIN * params.eps_sigma,
+            "payload {payload}: {s:?}"
+        );
+        // ρ̂ stays bounded and comes back down once the network has learnt the payload.
+        assert!(s.max_rho <= params.rho_max);
+        assert!(s.final_rho < 5.0, "payload {payload}: {s:?}");
+        assert!(s.max_weight_norm <= params.dnn.weight_bound + 1e-12);
+        assert!(s.max_tau < 87.0);
     }
 }
 
 #[test]
-fn paper_defaults_with_heavy_payload_chatter_at_1khz() {
+fn without_the_sampled_data_layer_a_heavy_payload_chatters_at_1khz() {
     // Documented limitation (docs/paper-a.md): with C₂ = I, λ_max{M⁻¹} ≈ 154 (joint 7), so the
-    // one-step change dt·λ_max·ρ̂ exceeds ε_σ once ρ̂ > 2 N·m; 1.5 kg needs more, and ρ̂ runs to
-    // its clamp with ‖σ‖ far outside Ω_σ.
-    let params = AismParams::default();
+    // one-step change dt·λ_max·ρ̂ of the pure unit-vector law exceeds ε_σ once ρ̂ > 2 N·m;
+    // 1.5 kg needs more, so ρ̂ runs to its clamp with ‖σ‖ far outside Ω_σ.
+    let params = AismParams {
+        sampled_data_layer: false,
+        ..AismParams::default()
+    };
     let s = regulate(&params, 1.5, 4.0, 2.0);
-    println!("paper defaults, 1.5 kg: {s:?}");
+    println!("eq. (24) without layer, 1.5 kg: {s:?}");
     assert!(s.max_rho >= params.rho_max - 1e-9);
     assert!(s.max_sigma_after_settling > 3.0 * params.eps_sigma);
 }
