@@ -155,9 +155,40 @@ pub struct Aism {
     z_hat: Vector7,
     rho_hat: f64,
     initialized: bool,
+    /// Warm start of the power iteration for `λ_max{C₂M⁻¹}`.
+    power_vector: Vector7,
 }
 
-/// Paper A eq. (25): the largest singular value of `C₂ M⁻¹`, for diagonal `C₂`.
+/// Power iterations per step for `λ_max{C₂M⁻¹}`, warm-started from the previous step.
+const POWER_ITERATIONS: usize = 4;
+
+/// Paper A eq. (25): `λ_max{C₂M⁻¹}` by warm-started power iteration on `(C₂M⁻¹)ᵀ(C₂M⁻¹)`
+/// `= M⁻¹C₂²M⁻¹`, using the Cholesky factor of `M`. `v` is the running unit vector. Returns the
+/// square root of the Rayleigh quotient (a lower bound that converges from below; the test
+/// suite checks it against the eigen-decomposition along closed-loop trajectories).
+fn max_singular_value_power(
+    c2: &Vector7,
+    chol: &nalgebra::Cholesky<f64, nalgebra::Const<7>>,
+    v: &mut Vector7,
+) -> f64 {
+    let c2sq = c2.component_mul(c2);
+    let mut rayleigh = 0.0;
+    for _ in 0..POWER_ITERATIONS {
+        let y = chol.solve(v);
+        let next = chol.solve(&c2sq.component_mul(&y));
+        rayleigh = v.dot(&next);
+        let n = next.norm();
+        if n > 0.0 && n.is_finite() {
+            *v = next / n;
+        } else {
+            *v = Vector7::from_element(1.0 / 7f64.sqrt());
+        }
+    }
+    rayleigh.max(0.0).sqrt()
+}
+
+/// Paper A eq. (25): the largest singular value of `C₂ M⁻¹`, for diagonal `C₂`, by a full
+/// symmetric eigen-decomposition (reference; the controller uses warm-started power iteration).
 pub fn max_singular_value(c2: &Vector7, m_inv: &Matrix7) -> f64 {
     let a = Matrix7::from_diagonal(c2) * m_inv;
     let ata = a.transpose() * a;
@@ -182,6 +213,7 @@ impl Aism {
             z_hat: Vector7::zeros(),
             rho_hat: params.rho_init.clamp(0.0, params.rho_max),
             initialized: false,
+            power_vector: Vector7::from_element(1.0 / 7f64.sqrt()),
             params,
         }
     }
@@ -229,7 +261,6 @@ impl Aism {
         }
         let mass = input.mass;
         let chol = mass.cholesky().ok_or(AismError::MassNotPositiveDefinite)?;
-        let m_inv = chol.inverse();
 
         // Eq. (10): Φ̂(x), x = [q; q̇].
         let mut x = SVector::<f64, 14>::zeros();
@@ -256,7 +287,7 @@ impl Aism {
 
         // Eq. (24).
         let rho_hat = self.rho_hat;
-        let gain_bound = max_singular_value(&self.c2, &m_inv);
+        let gain_bound = max_singular_value_power(&self.c2, &chol, &mut self.power_vector);
         let layer = if self.params.sampled_data_layer {
             self.params.boundary_layer.max(dt * gain_bound * rho_hat)
         } else {
@@ -271,12 +302,12 @@ impl Aism {
         let tau = tau_nominal + tau_robust;
 
         // Eq. (21), explicit Euler: ż = −C [q̇ − q̇*; M⁻¹(τ₀ − Φ̂) − q̈*].
-        let accel = m_inv * (tau_nominal - phi_hat) - input.ddq_ref;
+        let accel = chol.solve(&(tau_nominal - phi_hat)) - input.ddq_ref;
         let z_dot = -(self.c1.component_mul(&de) + self.c2.component_mul(&accel));
         self.z_hat += z_dot * dt;
 
         // Eq. (23): w = M⁻ᵀ C₂ᵀ σ (M symmetric, C₂ diagonal).
-        let w = m_inv.transpose() * self.c2.component_mul(&sigma);
+        let w = chol.solve(&self.c2.component_mul(&sigma));
         let kappa = self.params.learning_normalisation;
         let scale = if kappa > 0.0 {
             let loop_gain = (dt * gain_bound).powi(2) * self.dnn.adaptation_gain_bound(&fwd);

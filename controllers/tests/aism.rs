@@ -135,6 +135,8 @@ struct RunStats {
     final_rho: f64,
     max_weight_norm: f64,
     max_tau: f64,
+    /// max relative error of the step's power-iteration λ_max{C₂M⁻¹} (after 10 steps).
+    max_gain_bound_error: f64,
 }
 
 fn regulate(params: &AismParams, payload: f64, seconds: f64, settle: f64) -> RunStats {
@@ -153,6 +155,7 @@ fn regulate(params: &AismParams, payload: f64, seconds: f64, settle: f64) -> Run
         final_rho: 0.0,
         max_weight_norm: 0.0,
         max_tau: 0.0,
+        max_gain_bound_error: 0.0,
     };
     for k in 0..steps {
         let inp = AismInput {
@@ -165,6 +168,12 @@ fn regulate(params: &AismParams, payload: f64, seconds: f64, settle: f64) -> Run
             mass: nominal.mass_matrix(&robot.q),
         };
         let out = ctrl.step(&inp).unwrap();
+        if k >= 10 {
+            let m_inv = inp.mass.try_inverse().unwrap();
+            let exact = max_singular_value(&Vector7::from(params.c2), &m_inv);
+            let rel = (out.gain_bound - exact).abs() / exact;
+            stats.max_gain_bound_error = stats.max_gain_bound_error.max(rel);
+        }
         if k as f64 * dt >= settle {
             stats.max_sigma_after_settling = stats.max_sigma_after_settling.max(out.sigma_norm);
         }
@@ -204,6 +213,7 @@ fn closed_loop_regulation_with_unknown_payloads() {
         assert!(s.final_rho < 5.0, "payload {payload}: {s:?}");
         assert!(s.max_weight_norm <= params.dnn.weight_bound + 1e-12);
         assert!(s.max_tau < 87.0);
+        assert!(s.max_gain_bound_error < 1e-9, "power iteration: {s:?}");
     }
 }
 
