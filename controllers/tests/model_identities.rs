@@ -115,6 +115,64 @@ proptest! {
     }
 
     #[test]
+    fn panda_custom_tool_matches_named_frames_and_fd(q in panda_q(), z in 0.0..0.3_f64, yaw in -3.0..3.0_f64) {
+        let p = Panda::new(true);
+        // F_T_EE of the Franka Hand TCP reproduces Frame::Tcp.
+        let f_t_ee = Isometry3::new(Vector3::new(0.0, 0.0, 0.1034), Vector3::new(0.0, 0.0, -std::f64::consts::FRAC_PI_4));
+        let (t, jb, jt) = p.tool_kinematics(&q, &f_t_ee);
+        prop_assert!((t.to_homogeneous() - p.pose_matrix(&q, Frame::Tcp)).abs().max() < 1e-12);
+        prop_assert!((jb - p.jacobian(&q, Frame::Tcp)).abs().max() < 1e-12);
+        prop_assert!((jt - p.jacobian_tool(&q, Frame::Tcp)).abs().max() < 1e-12);
+        let off = Isometry3::new(Vector3::new(0.01, -0.02, z), Vector3::new(0.0, 0.2, yaw));
+        let (_, jb, _) = p.tool_kinematics(&q, &off);
+        let num = numeric_jacobian(|q| p.pose(q, Frame::Flange) * off, &q);
+        prop_assert!((jb - num).abs().max() < 1e-7);
+    }
+
+    #[test]
+    fn sawyer_tool_offset_kinematics(q in sawyer_q(), x in -0.1..0.1_f64, z in 0.0..0.2_f64, yaw in -3.0..3.0_f64) {
+        let offset = Isometry3::new(Vector3::new(x, 0.02, z), Vector3::new(0.1, 0.0, yaw));
+        let (t, jb, jt) = sawyer::tool_kinematics(&q, &offset);
+        let want_t = sawyer::forward_kinematics(&q) * offset;
+        prop_assert!((t.to_homogeneous() - want_t.to_homogeneous()).abs().max() < 1e-12);
+        let num = numeric_jacobian(|q| sawyer::forward_kinematics(q) * offset, &q);
+        prop_assert!((jb - num).abs().max() < 1e-7);
+        let rt = t.rotation.to_rotation_matrix().into_inner().transpose();
+        prop_assert!((jt - rotate_jacobian(&jb, &rt)).abs().max() < 1e-12);
+        // The identity offset is right_hand itself.
+        let (t0, jb0, jt0) = sawyer::tool_kinematics(&q, &Isometry3::identity());
+        let (t1, jb1, jt1) = sawyer::kinematics(&q);
+        prop_assert!((t0.to_homogeneous() - t1.to_homogeneous()).abs().max() < 1e-15);
+        prop_assert!((jb0 - jb1).abs().max() < 1e-15 && (jt0 - jt1).abs().max() < 1e-15);
+    }
+
+    #[test]
+    fn rpy_jacobian_is_derivative_of_rpy_angles(q in sawyer_q()) {
+        let rpy_of = |q: &Joints| {
+            controllers::model::rpy_from_rotation(sawyer::forward_kinematics(q).rotation.to_rotation_matrix().matrix())
+        };
+        let rpy = rpy_of(&q);
+        // Round trip of the angle convention.
+        let back = Rotation3::from_euler_angles(rpy.x, rpy.y, rpy.z);
+        let r = sawyer::forward_kinematics(&q).rotation.to_rotation_matrix();
+        prop_assert!((back.matrix() - r.matrix()).abs().max() < 1e-12);
+        prop_assume!(rpy.y.cos() > 0.05);
+        let ja = controllers::model::rpy_jacobian(&sawyer::jacobian_base(&q), &rpy).expect("regular");
+        let h = 1e-6;
+        for i in 0..7 {
+            let mut qp = q;
+            let mut qm = q;
+            qp[i] += h;
+            qm[i] -= h;
+            let d = rpy_of(&qp) - rpy_of(&qm);
+            // Unwrap across ±π.
+            let d = d.map(|a| (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI) / (2.0 * h);
+            let err = (ja.fixed_view::<3, 1>(3, i) - d).abs().max();
+            prop_assert!(err < 1e-5 / rpy.y.cos(), "joint {i}: {err:e}");
+        }
+    }
+
+    #[test]
     fn panda_mass_matrix_is_symmetric_positive_definite(q in panda_q()) {
         for p in [Panda::new(false), Panda::new(true), Panda::new(true).with_payload(example_payload(Frame::Tcp))] {
             let m = p.mass_matrix(&q);
@@ -148,6 +206,23 @@ proptest! {
         let s = dq.dot(&(mdot * dq)) - 2.0 * dq.dot(&c);
         let scale = 1.0 + dq.dot(&(mdot * dq)).abs();
         prop_assert!(s.abs() < 1e-6 * scale, "dq'(Mdot-2C)dq = {s:e}");
+    }
+
+    #[test]
+    fn panda_christoffel_coriolis_matrix_is_consistent(q in panda_q(), dq in panda_dq(), v in panda_dq()) {
+        let p = Panda::new(true).with_payload(example_payload(Frame::Tcp));
+        let c = p.coriolis_matrix(&q, &dq);
+        // C(q, dq)·dq is the RNEA Coriolis vector.
+        prop_assert!((c * dq - p.coriolis(&q, &dq)).abs().max() < 1e-10);
+        prop_assert!((c * v - p.coriolis_product(&q, &dq, &v)).abs().max() < 1e-10);
+        // Ṁ − 2C is skew-symmetric as a matrix (Ṁ by central differences along dq).
+        let h = 1e-6;
+        let mdot = (p.mass_matrix(&(q + dq * h)) - p.mass_matrix(&(q - dq * h))) / (2.0 * h);
+        let n = mdot - c * 2.0;
+        let asym = (n + n.transpose()).abs().max();
+        prop_assert!(asym < 1e-6, "|N + N'| = {asym:e}");
+        // Ṁ = C + Cᵀ for this factorisation.
+        prop_assert!((mdot - c - c.transpose()).abs().max() < 1e-6);
     }
 
     #[test]
@@ -232,4 +307,30 @@ fn hand_mass_is_the_difference_between_the_two_models_at_rest() {
     // Golden: -3.987816 - (-1.771376) at joint 2, 22.021021 - 18.573590 at joint 4.
     assert!((dg[1] - (-3.987816 + 1.771376)).abs() < 1e-5, "{dg}");
     assert!((dg[3] - (22.021021 - 18.573590)).abs() < 1e-5, "{dg}");
+}
+
+#[test]
+#[allow(clippy::approx_constant)] // 1.570796 is the URDF's literal right_hand yaw.
+fn link_poses_chain_to_the_end_frames() {
+    let q = Joints::from_column_slice(&[0.1, -0.5, 0.3, -2.0, 0.4, 1.8, -0.6]);
+    let p = Panda::new(true);
+    let links = p.link_poses(&q);
+    let flange = links[6] * nalgebra::Translation3::new(0.0, 0.0, 0.107);
+    let d = (flange.to_homogeneous() - p.pose_matrix(&q, Frame::Flange))
+        .abs()
+        .max();
+    assert!(d < 1e-14, "{d:e}");
+    // Joint 1 only lifts link 1 by d1 = 0.333 m and turns it by q1.
+    assert!((links[0].translation.vector - Vector3::new(0.0, 0.0, 0.333)).norm() < 1e-15);
+    assert!((links[0].rotation.angle() - 0.1).abs() < 1e-12);
+    let s = sawyer::link_poses(&q);
+    let hand = s[6]
+        * Isometry3::new(
+            Vector3::new(0.0, 0.0, sawyer::HAND_OFFSET),
+            Vector3::new(0.0, 0.0, 1.570796),
+        );
+    let d = (hand.to_homogeneous() - sawyer::forward_kinematics_matrix(&q))
+        .abs()
+        .max();
+    assert!(d < 1e-14, "{d:e}");
 }
