@@ -6,9 +6,16 @@
 //! 2. `σ₀ = C₁(q − q*) + C₂(q̇ − q̇*)` (eq. 6) and `σ = σ₀ + ẑ`, with `ẑ = −σ₀` on the first
 //!    step after construction or [`Aism::reset_sliding`], so `σ(t₀) = 0` (eq. 5);
 //! 3. `τ₀ = Φ̂ − M(q)(K_p(q − q*) + K_d(q̇ − q̇*))` (eq. 22, see the note below);
-//! 4. `τ_r = −ρ̂ σ/‖σ‖` (eq. 24), `τ = τ₀ + τ_r` (eq. 3);
-//! 5. explicit (forward) Euler updates over `dt` of `ẑ` (eq. 21), `V̂ⱼ` (eq. 23) and `ρ̂` (eq. 25),
-//!    all evaluated at `tₖ` with the values used in this step's `τ`.
+//! 4. `τ_r = −ρ̂ σ/‖σ‖` (eq. 24) outside the sampled-data layer `‖σ‖ < dt·λ_max{C₂M⁻¹}·ρ̂`,
+//!    `−ρ̂ σ/(dt·λ_max·ρ̂)` inside it; `τ = τ₀ + τ_r` (eq. 3);
+//! 5. explicit (forward) Euler updates over `dt` of `ẑ` (eq. 21), `V̂ⱼ` (eq. 23, normalised
+//!    learning rate) and `ρ̂` (eq. 25, clamped to `[0, ρ_max]`), all evaluated at `tₖ` with the
+//!    values used in this step's `τ`. `λ_max{C₂M⁻¹}` comes from a warm-started power iteration
+//!    on the Cholesky factor of `M`.
+//!
+//! The sampled-data layer and the normalisation are not in the paper; without them, at 1 kHz
+//! with the Panda's light wrist (`λ_max{M⁻¹} ≈ 154 kg⁻¹m⁻²`), a 1.5 kg payload makes `ρ̂` and
+//! the weights run away (docs/paper-a.md). Both can be switched off in [`AismParams`].
 //!
 //! **Note on eq. (22).** Paper A prints `τ₀ = −M(Φ̂ + K_p e + K_d q̇)`. With `Φ̂ ≈ η − τ_h`
 //! (eq. 8, a torque) as used by eqs. (21), (23) and (26), the sliding-mode equivalent dynamics
