@@ -436,11 +436,11 @@ impl HandoverController {
         let e = pose_error(&p_ee, &r_ee, &p_hand, &r_hand);
         let pos_err = e.fixed_rows::<3>(0).norm();
         let or_err = e.fixed_rows::<3>(3).norm();
-        let q_hold = *self.q_hold.get_or_insert(input.q);
-
         if !valid {
-            return self.output_fault(HandoverFault::InvalidInput, e, q_hold, imu_valid);
+            let q_ref = self.q_hold.unwrap_or(Joints::zeros());
+            return self.output_fault(HandoverFault::InvalidInput, e, q_ref, imu_valid);
         }
+        let q_hold = *self.q_hold.get_or_insert(input.q);
 
         // Phase transitions (at most one per step).
         let dt = input.dt;

@@ -450,8 +450,15 @@ fn invalid_input_gives_zero_torque_and_a_fault() {
     let mut inp = world.input(0.0);
     inp.dt = -1.0;
     assert!(ctrl.step(&inp).fault.is_some());
-    // A valid step afterwards works.
-    assert_eq!(ctrl.step(&world.input(1e-3)).fault, None);
+    // Valid steps afterwards work, also while the reference is held (stale IMU): the faulty
+    // first input must not have become the held reference.
+    let mut inp = world.input(1e-3);
+    inp.imu_age = f64::INFINITY;
+    for _ in 0..10 {
+        let out = ctrl.step(&inp);
+        assert_eq!(out.fault, None);
+        assert_eq!(out.diagnostics.q_ref, world.robot.q);
+    }
 }
 
 #[test]
