@@ -99,6 +99,32 @@ fn robust_term_eq_24_and_gain_adaptation_eq_25() {
 }
 
 #[test]
+fn sampled_data_layer_limits_the_robust_term_only_inside_the_layer() {
+    let q = Vector7::from(Q_READY);
+    let dq = Vector7::from_element(0.7);
+    let dt = 1e-3;
+    let run = |rho: f64, layer: bool| {
+        let mut c = Aism::new(AismParams {
+            rho_init: rho,
+            sampled_data_layer: layer,
+            ..AismParams::default()
+        });
+        c.step(&input(q, Vector7::zeros(), q, dt)).unwrap();
+        c.step(&input(q, dq, q, dt)).unwrap()
+    };
+    // ρ̂ ≈ 20 N·m: layer width dt·λ_max·ρ̂ ≈ 3 > ‖σ‖ ≈ 1.85, so ‖τ_r‖ = ‖σ‖/(dt·λ_max).
+    let inside = run(20.0, true);
+    let width = dt * inside.gain_bound * inside.rho_hat;
+    assert!(width > inside.sigma_norm);
+    let expected = inside.rho_hat * inside.sigma_norm / width;
+    assert!((inside.tau_robust.norm() - expected).abs() < 1e-12);
+    assert!(inside.tau_robust.norm() < inside.rho_hat);
+    // Without the layer: eq. (24) exactly, ‖τ_r‖ = ρ̂.
+    let pure = run(20.0, false);
+    assert!((pure.tau_robust.norm() - pure.rho_hat).abs() < 1e-12);
+}
+
+#[test]
 fn gain_bound_is_the_largest_singular_value_of_c2_m_inv() {
     let m = test_mass();
     let m_inv = m.try_inverse().unwrap();

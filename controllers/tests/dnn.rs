@@ -184,3 +184,33 @@ fn initial_weights_are_deterministic_and_nonzero() {
         assert!(n > 0.1 && n < 10.0);
     }
 }
+
+#[test]
+fn adaptation_gain_bound_bounds_the_explicit_gain() {
+    // ‖Σⱼ γⱼ ΛⱼΛⱼᵀ‖₂ ≤ Dnn::adaptation_gain_bound, with Λⱼ built from Kronecker products.
+    let params = DnnParams {
+        learning_rates: [0.5, 2.0, 1.5],
+        ..small_params()
+    };
+    let net = Small::new(params.clone());
+    for x in [
+        SVector::<f64, 3>::new(0.5, -0.4, 1.1),
+        SVector::<f64, 3>::new(-2.0, 0.1, 0.3),
+    ] {
+        let fwd = net.forward(&x);
+        let (v1, v2) = (dmat(net.v1()), dmat(net.v2()));
+        let (phi1, phi2) = (dvec(&fwd.act1), dvec(&fwd.act2));
+        let xi1 = v2.transpose() * tanh_jacobian(&phi2);
+        let xi0 = &xi1 * v1.transpose() * tanh_jacobian(&phi1);
+        let lam0 = &xi0 * DMatrix::<f64>::identity(4, 4).kronecker(&dvec(&x).transpose());
+        let lam1 = &xi1 * DMatrix::<f64>::identity(5, 5).kronecker(&phi1.transpose());
+        let lam2 = DMatrix::<f64>::identity(2, 2).kronecker(&phi2.transpose());
+        let [g0, g1, g2] = params.learning_rates;
+        let gain = &lam0 * lam0.transpose() * g0
+            + &lam1 * lam1.transpose() * g1
+            + &lam2 * lam2.transpose() * g2;
+        let exact = gain.symmetric_eigenvalues().max();
+        let bound = net.adaptation_gain_bound(&fwd);
+        assert!(exact > 0.0 && exact <= bound, "{exact} > {bound}");
+    }
+}
