@@ -9,6 +9,11 @@
 //! `δⱼ = Ξⱼᵀ w` recursively (`δ₂ = w`, `δⱼ₋₁ = φ̂'ⱼ V̂ⱼ δⱼ`) and returns the outer product
 //! `φ̂ⱼ δⱼᵀ`, whose column-major vectorisation equals `Λⱼᵀ w`. Everything is fixed-size and
 //! stack-allocated.
+//!
+//! [`Dnn::adapt`] is one explicit Euler step of eq. (23) with the Lyapunov-consistent sign
+//! (`−Γⱼ Λⱼᵀ w`), the discontinuous ball projection of Krstić et al. (Appendix E) and a radial
+//! clip onto `‖vec(V̂ⱼ)‖ ≤ v̄`; [`Dnn::adapt_scaled`] additionally scales `Γⱼ` for one step
+//! (the DNN-AISM controller's learning normalisation, see [`crate::aism::AismParams`]).
 
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
