@@ -73,21 +73,27 @@ impl Calibration {
         )
     }
 
-    /// RDT counts (Fx..Tz) to SI.
+    /// RDT counts (Fx..Tz) to SI: counts / counts-per-unit × SI per unit.
     pub fn wrench(&self, counts: &[i32; 6]) -> Wrench {
-        let f = self.force_unit.to_newtons() / self.counts_per_force;
-        let t = self.torque_unit.to_newton_metres() / self.counts_per_torque;
+        self.scale([
+            f64::from(counts[0]),
+            f64::from(counts[1]),
+            f64::from(counts[2]),
+            f64::from(counts[3]),
+            f64::from(counts[4]),
+            f64::from(counts[5]),
+        ])
+    }
+
+    /// Raw values (counts, or counts × scale factor) to SI.
+    fn scale(&self, v: [f64; 6]) -> Wrench {
+        let f = self.force_unit.to_newtons();
+        let t = self.torque_unit.to_newton_metres();
+        let cf = self.counts_per_force;
+        let ct = self.counts_per_torque;
         Wrench {
-            force_n: [
-                f64::from(counts[0]) * f,
-                f64::from(counts[1]) * f,
-                f64::from(counts[2]) * f,
-            ],
-            torque_nm: [
-                f64::from(counts[3]) * t,
-                f64::from(counts[4]) * t,
-                f64::from(counts[5]) * t,
-            ],
+            force_n: [v[0] / cf * f, v[1] / cf * f, v[2] / cf * f],
+            torque_nm: [v[3] / ct * t, v[4] / ct * t, v[5] / ct * t],
         }
     }
 
@@ -126,15 +132,9 @@ impl Calibration {
         for (i, o) in v.iter_mut().enumerate() {
             *o = f64::from(reply.counts[i]) * f64::from(scale_factors[i]);
         }
-        let f = self.force_unit.to_newtons() / self.counts_per_force;
-        let t = self.torque_unit.to_newton_metres() / self.counts_per_torque;
-        Wrench {
-            force_n: [v[0] * f, v[1] * f, v[2] * f],
-            torque_nm: [v[3] * t, v[4] * t, v[5] * t],
-        }
+        self.scale(v)
     }
 }
-
 /// Host-side (software) bias: counts recorded at a tare moment and subtracted afterwards.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct SoftwareBias {
