@@ -1,0 +1,1 @@
+<netftCalibration><calsn>FT12345</calsn><calcpf>1000000</calcpf><calcpt>1000</calcpt></netftCalibration>

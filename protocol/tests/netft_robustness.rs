@@ -1,0 +1,235 @@
+//! Robustness: replay the fuzz corpus, then 10^6 random and mutated inputs per decoder
+//! (deterministic PRNG) through the fuzz entry points, which panic on any failure; and
+//! explicit checks that bad inputs give the specific error.
+
+use protocol::netft::can::{CanFrame, CanMessage};
+use protocol::netft::rdt::{self, RdtRecord, RdtRequest};
+use protocol::netft::tcp::{CalInfoReply, ReadFtReply, TcpRequest};
+use protocol::netft::{NetFtSettings, NetftError, fuzz};
+use std::path::PathBuf;
+
+const ITERATIONS: usize = 1_000_000;
+
+/// SplitMix64: small, deterministic, good enough to drive mutations.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+fn corpus(target: &str) -> Vec<Vec<u8>> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/corpus")
+        .join(target);
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let seeds: Vec<_> = files.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    assert!(!seeds.is_empty(), "empty corpus {target}");
+    seeds
+}
+
+/// Structure-aware mutation of a seed, or (1 in 4) fresh random bytes.
+fn mutate(rng: &mut Rng, seeds: &[Vec<u8>], max_len: usize, out: &mut Vec<u8>) {
+    out.clear();
+    if rng.below(4) == 0 {
+        let len = rng.below(max_len + 1);
+        out.extend((0..len).map(|_| rng.next() as u8));
+        return;
+    }
+    out.extend_from_slice(&seeds[rng.below(seeds.len())]);
+    for _ in 0..=rng.below(4) {
+        match rng.below(6) {
+            0 if !out.is_empty() => {
+                let i = rng.below(out.len());
+                out[i] ^= 1 << rng.below(8);
+            }
+            1 if !out.is_empty() => {
+                let i = rng.below(out.len());
+                out[i] = rng.next() as u8;
+            }
+            2 if out.len() < max_len => {
+                let i = rng.below(out.len() + 1);
+                out.insert(i, rng.next() as u8);
+            }
+            3 if !out.is_empty() => {
+                let i = rng.below(out.len());
+                out.remove(i);
+            }
+            4 => {
+                let n = rng.below(out.len() + 1);
+                out.truncate(n);
+            }
+            _ => {
+                // Interesting values in a random spot.
+                let specials: [&[u8]; 5] =
+                    [&[0x12, 0x34], &[0xff; 4], &[0x80, 0, 0, 0], &[0], b"<"];
+                let s = specials[rng.below(specials.len())];
+                let i = rng.below(out.len() + 1);
+                for (k, b) in s.iter().enumerate() {
+                    if let Some(slot) = out.get_mut(i + k) {
+                        *slot = *b;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn hammer(target: &str, seed: u64, max_len: usize, f: fn(&[u8])) {
+    let seeds = corpus(target);
+    for s in &seeds {
+        f(s);
+    }
+    let mut rng = Rng(seed);
+    let mut buf = Vec::with_capacity(max_len + 8);
+    for _ in 0..ITERATIONS {
+        mutate(&mut rng, &seeds, max_len, &mut buf);
+        f(&buf);
+    }
+}
+
+#[test]
+fn rdt_survives_corpus_and_mutations() {
+    hammer("netft_rdt", 1, 1500, fuzz::rdt);
+}
+
+#[test]
+fn tcp_survives_corpus_and_mutations() {
+    hammer("netft_tcp", 2, 64, fuzz::tcp);
+}
+
+#[test]
+fn xml_survives_corpus_and_mutations() {
+    hammer("netft_xml", 3, 1024, fuzz::xml);
+}
+
+#[test]
+fn can_survives_corpus_and_mutations() {
+    hammer("netft_can", 4, 16, fuzz::can);
+}
+
+#[test]
+fn corpus_seeds_decode_as_expected() {
+    let rdt = corpus("netft_rdt");
+    let requests = rdt.iter().filter(|s| RdtRequest::decode(s).is_ok()).count();
+    let datagrams = rdt
+        .iter()
+        .filter(|s| rdt::decode_datagram(s).is_ok())
+        .count();
+    assert_eq!((requests, datagrams), (7, 3));
+    let xml = corpus("netft_xml");
+    assert_eq!(
+        xml.iter()
+            .filter(|s| NetFtSettings::parse_bytes(s).is_ok())
+            .count(),
+        2
+    );
+}
+
+#[test]
+fn every_truncation_is_a_truncated_error() {
+    let record = RdtRecord::default().to_bytes();
+    for n in 0..36 {
+        assert_eq!(
+            RdtRecord::decode(&record[..n]),
+            Err(NetftError::Truncated {
+                expected: 36,
+                actual: n
+            })
+        );
+    }
+    let req = [0x12, 0x34, 0, 2, 0, 0, 0, 0];
+    for n in 0..8 {
+        assert_eq!(
+            RdtRequest::decode(&req[..n]),
+            Err(NetftError::Truncated {
+                expected: 8,
+                actual: n
+            })
+        );
+    }
+    let cal = hex::decode("12340203000f4240000f4240000100010001000100010001").unwrap();
+    for n in 0..24 {
+        assert_eq!(
+            CalInfoReply::decode(&cal[..n]),
+            Err(NetftError::Truncated {
+                expected: 24,
+                actual: n
+            })
+        );
+    }
+    let ft = ReadFtReply::default().to_bytes();
+    for n in 0..16 {
+        assert_eq!(
+            ReadFtReply::decode(&ft[..n]),
+            Err(NetftError::Truncated {
+                expected: 16,
+                actual: n
+            })
+        );
+    }
+    for n in 0..20 {
+        assert_eq!(
+            TcpRequest::decode(&[1u8; 20][..n]),
+            Err(NetftError::Truncated {
+                expected: 20,
+                actual: n
+            })
+        );
+    }
+}
+
+#[test]
+fn oversized_and_bad_values() {
+    assert_eq!(
+        ReadFtReply::decode(&[0x12; 17]),
+        Err(NetftError::WrongLength {
+            expected: 16,
+            actual: 17
+        })
+    );
+    assert_eq!(
+        rdt::decode_datagram(&[0; 65_507]).unwrap_err(),
+        NetftError::Oversized {
+            max: 1440,
+            actual: 65_507
+        }
+    );
+    assert_eq!(
+        NetFtSettings::parse_bytes(&vec![b' '; 65_537]),
+        Err(NetftError::Oversized {
+            max: 65_536,
+            actual: 65_537
+        })
+    );
+    for code in [0u8, 7, 255] {
+        let mut cal = hex::decode("12340203000f4240000f4240000100010001000100010001").unwrap();
+        cal[2] = code;
+        assert_eq!(
+            CalInfoReply::decode(&cal),
+            Err(NetftError::UnknownForceUnit(code))
+        );
+    }
+    for op in [0u8, 3, 0x42, 0xff] {
+        let f = CanFrame::new(0x10, &[op]).unwrap();
+        assert_eq!(
+            CanMessage::decode(0x10, &f),
+            Err(NetftError::UnknownCanOpcode(op))
+        );
+    }
+    // Billion-laughs style input is refused (DTDs are not allowed).
+    let dtd = "<!DOCTYPE a [<!ENTITY x \"xxxxxxxx\">]><netft><prodname>&x;</prodname></netft>";
+    assert!(matches!(NetFtSettings::parse(dtd), Err(NetftError::Xml(_))));
+}
