@@ -413,21 +413,12 @@ impl RdtRecord {
     }
 
     /// Decodes a single-record datagram (exactly 36 bytes).
+    #[inline]
     pub fn decode(bytes: &[u8]) -> Result<Self, NetftError> {
-        let arr: &[u8; RECORD_LEN] = bytes.try_into().map_err(|_| {
-            if bytes.len() < RECORD_LEN {
-                NetftError::Truncated {
-                    expected: RECORD_LEN,
-                    actual: bytes.len(),
-                }
-            } else {
-                NetftError::WrongLength {
-                    expected: RECORD_LEN,
-                    actual: bytes.len(),
-                }
-            }
-        })?;
-        Ok(Self::from_bytes(arr))
+        match <&[u8; RECORD_LEN]>::try_from(bytes) {
+            Ok(arr) => Ok(Self::from_bytes(arr)),
+            Err(_) => Err(record_len_error(bytes.len())),
+        }
     }
 
     /// Writes the record into `buf`, returning 36.
@@ -435,6 +426,21 @@ impl RdtRecord {
         check_buf(buf, RECORD_LEN)?;
         buf[..RECORD_LEN].copy_from_slice(&self.to_bytes());
         Ok(RECORD_LEN)
+    }
+}
+
+#[cold]
+fn record_len_error(actual: usize) -> NetftError {
+    if actual < RECORD_LEN {
+        NetftError::Truncated {
+            expected: RECORD_LEN,
+            actual,
+        }
+    } else {
+        NetftError::WrongLength {
+            expected: RECORD_LEN,
+            actual,
+        }
     }
 }
 
