@@ -1,0 +1,629 @@
+//! The bridge's side: reads a Net F/T (real or emulated) over RDT, with calibration from TCP
+//! 49151 or `netftapi2.xml`, restart on silence, loss detection, software bias and status
+//! decoding. Publishes the latest sample through a `tokio::sync::watch` slot.
+
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use protocol::netft::rdt::{
+    self, RdtCommand, RdtRecord, RdtRequest, SampleCount, StatusSeverity, StatusWord,
+};
+use protocol::netft::tcp::{
+    CalInfoReply, ExpectedReply, ReadFtReply, ReplyFramer, SysCommands, TcpReply, TcpRequest,
+};
+use protocol::netft::{Calibration, NetFtSettings, NetftError, SoftwareBias, Wrench};
+use serde::{Deserialize, Serialize};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpStream, UdpSocket};
+use tokio::sync::{mpsc, oneshot, watch};
+use tokio::task::JoinHandle;
+use tokio::time::Instant;
+
+use super::http::{self, HttpError};
+use super::sim::mono_ns;
+
+/// Where the driver gets the counts-per-unit and units from.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum CalibrationFrom {
+    /// READCALINFO on the TCP command service (port 49151).
+    Tcp,
+    /// `/netftapi2.xml` over HTTP.
+    Http,
+    /// Given by the configuration (no query).
+    Given(Calibration),
+}
+
+/// Configuration of a Net F/T driver.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NetFtDriverConfig {
+    /// The sensor's IP address (factory default 192.168.1.1).
+    pub sensor_ip: IpAddr,
+    /// RDT port (49152).
+    pub rdt_port: u16,
+    /// TCP command port (49151).
+    pub tcp_port: u16,
+    /// HTTP port (80).
+    pub http_port: u16,
+    /// Local address of the RDT socket (port 0 = any).
+    pub local_addr: SocketAddr,
+    /// Calibration source.
+    pub calibration: CalibrationFrom,
+    /// If set, the RDT rate (1..=7000 Hz) is written through `comm.cgi` before streaming and
+    /// checked by reading `netftapi2.xml` back.
+    pub rdt_rate_hz: Option<u32>,
+    /// Start command used: real-time (0x0002, default) or buffered (0x0003).
+    pub buffered: bool,
+    /// If no record arrives within this time, the start command is sent again.
+    pub restart_timeout: Duration,
+    /// Timeout of each TCP or HTTP exchange.
+    pub request_timeout: Duration,
+}
+
+impl NetFtDriverConfig {
+    /// A sensor at `ip` on its standard ports, calibration from TCP, restart after 100 ms.
+    pub fn new(sensor_ip: IpAddr) -> Self {
+        Self {
+            sensor_ip,
+            rdt_port: protocol::netft::RDT_PORT,
+            tcp_port: protocol::netft::TCP_PORT,
+            http_port: protocol::netft::HTTP_PORT,
+            local_addr: SocketAddr::new(IpAddr::V4(Ipv4Addr::UNSPECIFIED), 0),
+            calibration: CalibrationFrom::Tcp,
+            rdt_rate_hz: None,
+            buffered: false,
+            restart_timeout: Duration::from_millis(100),
+            request_timeout: Duration::from_secs(1),
+        }
+    }
+
+    fn rdt_addr(&self) -> SocketAddr {
+        SocketAddr::new(self.sensor_ip, self.rdt_port)
+    }
+    fn tcp_addr(&self) -> SocketAddr {
+        SocketAddr::new(self.sensor_ip, self.tcp_port)
+    }
+    fn http_addr(&self) -> SocketAddr {
+        SocketAddr::new(self.sensor_ip, self.http_port)
+    }
+}
+
+/// One force/torque sample as published to the consumer.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NetFtSample {
+    /// Receive time, monotonic ns ([`super::mono_ns`]).
+    pub mono_ns: u64,
+    /// Position in the current RDT stream (starts at 1 each start).
+    pub rdt_sequence: u32,
+    /// The device's internal sample counter.
+    pub ft_sequence: u32,
+    /// Status word; see [`Self::faults`].
+    pub status: StatusWord,
+    /// Counts as received (before software bias).
+    pub counts: [i32; 6],
+    /// Force and torque in N and N·m, software bias applied.
+    pub wrench: Wrench,
+}
+
+impl NetFtSample {
+    /// The faults named by the status word.
+    pub fn faults(&self) -> impl Iterator<Item = protocol::netft::rdt::StatusFault> {
+        self.status.faults()
+    }
+
+    /// Healthy, warning (threshold latch only) or error.
+    pub fn severity(&self) -> StatusSeverity {
+        self.status.severity()
+    }
+}
+
+/// Counters of a driver.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NetFtStats {
+    /// Records accepted and published.
+    pub records: u64,
+    /// Records missing, judged from `rdt_sequence` gaps.
+    pub lost: u64,
+    /// Records with a sequence already seen or older (not published).
+    pub duplicates_or_reordered: u64,
+    /// Datagrams from the sensor that did not decode (skipped).
+    pub malformed: u64,
+    /// Datagrams from any other address (ignored).
+    pub foreign: u64,
+    /// Start commands sent (the first and every restart).
+    pub starts_sent: u64,
+    /// Restarts because no record arrived within the timeout.
+    pub restarts: u64,
+    /// New streams seen (rdt_sequence back to the start).
+    pub streams: u64,
+    /// Records whose status word is an error (not just the latch warning).
+    pub status_errors: u64,
+    /// Records with the threshold latch warning only.
+    pub status_warnings: u64,
+}
+
+#[derive(Debug, Default)]
+struct Counters {
+    records: AtomicU64,
+    lost: AtomicU64,
+    duplicates_or_reordered: AtomicU64,
+    malformed: AtomicU64,
+    foreign: AtomicU64,
+    starts_sent: AtomicU64,
+    restarts: AtomicU64,
+    streams: AtomicU64,
+    status_errors: AtomicU64,
+    status_warnings: AtomicU64,
+}
+
+impl Counters {
+    fn snapshot(&self) -> NetFtStats {
+        let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        NetFtStats {
+            records: g(&self.records),
+            lost: g(&self.lost),
+            duplicates_or_reordered: g(&self.duplicates_or_reordered),
+            malformed: g(&self.malformed),
+            foreign: g(&self.foreign),
+            starts_sent: g(&self.starts_sent),
+            restarts: g(&self.restarts),
+            streams: g(&self.streams),
+            status_errors: g(&self.status_errors),
+            status_warnings: g(&self.status_warnings),
+        }
+    }
+}
+
+fn bump(c: &AtomicU64, n: u64) {
+    c.fetch_add(n, Ordering::Relaxed);
+}
+
+/// Errors of the driver.
+#[derive(Debug, thiserror::Error)]
+pub enum NetFtDriverError {
+    /// Socket error.
+    #[error("Net F/T I/O: {0}")]
+    Io(#[from] std::io::Error),
+    /// HTTP exchange failed.
+    #[error("Net F/T HTTP: {0}")]
+    Http(#[from] HttpError),
+    /// The device answered with bytes that do not decode.
+    #[error("Net F/T protocol: {0}")]
+    Protocol(#[from] NetftError),
+    /// No answer in time.
+    #[error("Net F/T: {0} timed out")]
+    Timeout(&'static str),
+    /// The rate written through `comm.cgi` did not read back.
+    #[error("RDT rate {wanted} Hz not applied (device reports {got:?})")]
+    RateNotApplied {
+        /// Rate written.
+        wanted: u32,
+        /// Rate read back.
+        got: Option<u32>,
+    },
+    /// A configuration value is out of range.
+    #[error("invalid configuration: {0}")]
+    Config(&'static str),
+    /// The driver task has ended.
+    #[error("driver closed")]
+    Closed,
+}
+
+/// Reads the calibration with READCALINFO over TCP.
+pub async fn read_calinfo_tcp(
+    addr: SocketAddr,
+    timeout: Duration,
+) -> Result<CalInfoReply, NetFtDriverError> {
+    match tcp_exchange(
+        addr,
+        TcpRequest::ReadCalInfo,
+        ExpectedReply::CalInfo,
+        timeout,
+    )
+    .await?
+    {
+        TcpReply::CalInfo(c) => Ok(c),
+        TcpReply::ReadFt(_) => Err(NetFtDriverError::Timeout("READCALINFO")),
+    }
+}
+
+/// One READFT over TCP (optionally biasing or clearing the latch with `sys_commands`).
+pub async fn read_ft_tcp(
+    addr: SocketAddr,
+    sys_commands: SysCommands,
+    timeout: Duration,
+) -> Result<ReadFtReply, NetFtDriverError> {
+    let req = TcpRequest::ReadFt {
+        monitor_enable: 0,
+        sys_commands,
+    };
+    match tcp_exchange(addr, req, ExpectedReply::ReadFt, timeout).await? {
+        TcpReply::ReadFt(r) => Ok(r),
+        TcpReply::CalInfo(_) => Err(NetFtDriverError::Timeout("READFT")),
+    }
+}
+
+async fn tcp_exchange(
+    addr: SocketAddr,
+    request: TcpRequest,
+    expect: ExpectedReply,
+    timeout: Duration,
+) -> Result<TcpReply, NetFtDriverError> {
+    let work = async {
+        let mut stream = TcpStream::connect(addr).await?;
+        stream.write_all(&request.to_bytes()).await?;
+        let mut framer = ReplyFramer::new();
+        let mut buf = [0u8; 64];
+        loop {
+            let n = stream.read(&mut buf).await?;
+            if n == 0 {
+                return Err(NetFtDriverError::Io(
+                    std::io::ErrorKind::UnexpectedEof.into(),
+                ));
+            }
+            let mut input = buf.get(..n).unwrap_or_default();
+            while !input.is_empty() {
+                let (used, reply) = framer.push(input, expect);
+                if let Some(reply) = reply {
+                    return Ok(reply?);
+                }
+                input = input.get(used..).unwrap_or_default();
+                if used == 0 {
+                    break;
+                }
+            }
+        }
+    };
+    tokio::time::timeout(timeout, work)
+        .await
+        .map_err(|_| NetFtDriverError::Timeout("TCP command"))?
+}
+
+/// Reads `/netftapi2.xml`.
+pub async fn read_settings_http(
+    addr: SocketAddr,
+    timeout: Duration,
+) -> Result<NetFtSettings, NetFtDriverError> {
+    let body = http::get(addr, "/netftapi2.xml", timeout).await?;
+    Ok(NetFtSettings::parse_bytes(&body)?)
+}
+
+/// Sets the RDT rate through `comm.cgi?comrdtrate=N` and checks it by reading it back.
+pub async fn set_rdt_rate_http(
+    addr: SocketAddr,
+    rate_hz: u32,
+    timeout: Duration,
+) -> Result<(), NetFtDriverError> {
+    if !(1..=7000).contains(&rate_hz) {
+        return Err(NetFtDriverError::Config("RDT rate must be 1..=7000 Hz"));
+    }
+    http::get(addr, &format!("/comm.cgi?comrdtrate={rate_hz}"), timeout).await?;
+    let got = read_settings_http(addr, timeout).await?.rdt_rate_hz;
+    if got == Some(rate_hz) {
+        Ok(())
+    } else {
+        Err(NetFtDriverError::RateNotApplied {
+            wanted: rate_hz,
+            got,
+        })
+    }
+}
+
+enum Control {
+    Bias,
+    ClearBias,
+    ResetLatch,
+    DeviceBias,
+    Close(oneshot::Sender<()>),
+}
+
+/// A running Net F/T reader. Always sends a stop command when closed or dropped.
+#[derive(Debug)]
+pub struct NetFtDriver {
+    control: mpsc::UnboundedSender<Control>,
+    samples: watch::Receiver<Option<NetFtSample>>,
+    counters: Arc<Counters>,
+    socket: Arc<UdpSocket>,
+    sensor_rdt: SocketAddr,
+    calibration: Calibration,
+    task: Option<JoinHandle<()>>,
+}
+
+impl NetFtDriver {
+    /// Reads the calibration, optionally sets the rate, binds the RDT socket and starts
+    /// streaming (sample count 0).
+    pub async fn connect(config: NetFtDriverConfig) -> Result<Self, NetFtDriverError> {
+        if let Some(rate) = config.rdt_rate_hz {
+            set_rdt_rate_http(config.http_addr(), rate, config.request_timeout).await?;
+        }
+        let calibration = match config.calibration {
+            CalibrationFrom::Given(c) => c,
+            CalibrationFrom::Tcp => Calibration::from_calinfo(
+                &read_calinfo_tcp(config.tcp_addr(), config.request_timeout).await?,
+            )?,
+            CalibrationFrom::Http => Calibration::from_settings(
+                &read_settings_http(config.http_addr(), config.request_timeout).await?,
+            )?,
+        };
+        let socket = Arc::new(UdpSocket::bind(config.local_addr).await?);
+        let (control, control_rx) = mpsc::unbounded_channel();
+        let (tx, samples) = watch::channel(None);
+        let counters = Arc::new(Counters::default());
+        let sensor_rdt = config.rdt_addr();
+        let start = if config.buffered {
+            RdtCommand::StartBuffered
+        } else {
+            RdtCommand::StartRealtime
+        };
+        let reader = Reader {
+            socket: Arc::clone(&socket),
+            sensor: sensor_rdt,
+            start,
+            restart_timeout: config.restart_timeout,
+            calibration,
+            bias: SoftwareBias::new(),
+            bias_pending: false,
+            last_sequence: None,
+            new_stream_expected: true,
+            last_counts: None,
+            counters: Arc::clone(&counters),
+            tx,
+        };
+        let task = tokio::spawn(reader.run(control_rx));
+        Ok(Self {
+            control,
+            samples,
+            counters,
+            socket,
+            sensor_rdt,
+            calibration,
+            task: Some(task),
+        })
+    }
+
+    /// Local address of the RDT socket.
+    pub fn local_addr(&self) -> Result<SocketAddr, NetFtDriverError> {
+        Ok(self.socket.local_addr()?)
+    }
+
+    /// The calibration in use.
+    pub fn calibration(&self) -> Calibration {
+        self.calibration
+    }
+
+    /// A receiver of the latest sample (`None` until the first record).
+    pub fn subscribe(&self) -> watch::Receiver<Option<NetFtSample>> {
+        self.samples.clone()
+    }
+
+    /// The latest sample, if any.
+    pub fn latest(&self) -> Option<NetFtSample> {
+        *self.samples.borrow()
+    }
+
+    /// Waits for the next sample after this call.
+    pub async fn next_sample(&mut self) -> Result<NetFtSample, NetFtDriverError> {
+        self.samples
+            .changed()
+            .await
+            .map_err(|_| NetFtDriverError::Closed)?;
+        (*self.samples.borrow_and_update()).ok_or(NetFtDriverError::Closed)
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> NetFtStats {
+        self.counters.snapshot()
+    }
+
+    /// Software bias: the next record's counts become the zero of all later samples.
+    pub fn bias(&self) -> Result<(), NetFtDriverError> {
+        self.send(Control::Bias)
+    }
+
+    /// Removes the software bias.
+    pub fn clear_bias(&self) -> Result<(), NetFtDriverError> {
+        self.send(Control::ClearBias)
+    }
+
+    /// Clears the device's threshold latch (RDT 0x0041), then restarts streaming.
+    pub fn reset_latch(&self) -> Result<(), NetFtDriverError> {
+        self.send(Control::ResetLatch)
+    }
+
+    /// Asks the device to bias itself (RDT 0x0042), then restarts streaming.
+    pub fn device_bias(&self) -> Result<(), NetFtDriverError> {
+        self.send(Control::DeviceBias)
+    }
+
+    fn send(&self, c: Control) -> Result<(), NetFtDriverError> {
+        self.control.send(c).map_err(|_| NetFtDriverError::Closed)
+    }
+
+    /// Sends stop and ends the reader.
+    pub async fn close(mut self) -> Result<(), NetFtDriverError> {
+        let (tx, rx) = oneshot::channel();
+        let sent = self.control.send(Control::Close(tx)).is_ok();
+        if sent {
+            let _ = rx.await;
+        }
+        if let Some(task) = self.task.take() {
+            let _ = task.await;
+        }
+        if !sent {
+            send_stop_now(&self.socket, self.sensor_rdt);
+        }
+        Ok(())
+    }
+}
+
+fn stop_bytes() -> ([u8; rdt::EXTENDED_REQUEST_LEN], usize) {
+    RdtRequest::new(RdtCommand::Stop, SampleCount::Infinite).to_bytes()
+}
+
+fn send_stop_now(socket: &UdpSocket, sensor: SocketAddr) {
+    let (bytes, len) = stop_bytes();
+    let _ = socket.try_send_to(bytes.get(..len).unwrap_or_default(), sensor);
+}
+
+impl Drop for NetFtDriver {
+    fn drop(&mut self) {
+        if let Some(task) = self.task.take() {
+            task.abort();
+            send_stop_now(&self.socket, self.sensor_rdt);
+        }
+    }
+}
+
+struct Reader {
+    socket: Arc<UdpSocket>,
+    sensor: SocketAddr,
+    start: RdtCommand,
+    restart_timeout: Duration,
+    calibration: Calibration,
+    bias: SoftwareBias,
+    bias_pending: bool,
+    last_sequence: Option<u32>,
+    new_stream_expected: bool,
+    last_counts: Option<[i32; 6]>,
+    counters: Arc<Counters>,
+    tx: watch::Sender<Option<NetFtSample>>,
+}
+
+impl Reader {
+    async fn command(&mut self, command: RdtCommand) {
+        let (bytes, len) = RdtRequest::new(command, SampleCount::Infinite).to_bytes();
+        if let Err(e) = self
+            .socket
+            .send_to(bytes.get(..len).unwrap_or_default(), self.sensor)
+            .await
+        {
+            tracing::warn!(error = %e, "netft: sending {command:?} failed");
+        }
+        if command.starts_stream() {
+            bump(&self.counters.starts_sent, 1);
+            self.new_stream_expected = true;
+        }
+    }
+
+    async fn run(mut self, mut control: mpsc::UnboundedReceiver<Control>) {
+        let start = self.start;
+        self.command(start).await;
+        let mut deadline = Instant::now() + self.restart_timeout;
+        let mut buf = [0u8; rdt::MAX_DATAGRAM_LEN + 64];
+        loop {
+            tokio::select! {
+                c = control.recv() => match c {
+                    None => { self.command(RdtCommand::Stop).await; return; }
+                    Some(Control::Close(done)) => {
+                        // Twice: UDP may lose one, and a second stop is harmless.
+                        self.command(RdtCommand::Stop).await;
+                        self.command(RdtCommand::Stop).await;
+                        let _ = done.send(());
+                        return;
+                    }
+                    Some(Control::Bias) => {
+                        match self.last_counts {
+                            Some(c) => self.bias.set(&c),
+                            None => self.bias_pending = true,
+                        }
+                    }
+                    Some(Control::ClearBias) => { self.bias.clear(); self.bias_pending = false; }
+                    Some(Control::ResetLatch) => {
+                        self.command(RdtCommand::ResetThresholdLatch).await;
+                        self.command(start).await;
+                        deadline = Instant::now() + self.restart_timeout;
+                    }
+                    Some(Control::DeviceBias) => {
+                        self.command(RdtCommand::SetSoftwareBias).await;
+                        self.command(start).await;
+                        deadline = Instant::now() + self.restart_timeout;
+                    }
+                },
+                r = self.socket.recv_from(&mut buf) => match r {
+                    Ok((n, from)) => {
+                        if from != self.sensor {
+                            bump(&self.counters.foreign, 1);
+                            continue;
+                        }
+                        let now = mono_ns();
+                        match rdt::decode_datagram(buf.get(..n).unwrap_or_default()) {
+                            Ok(records) => {
+                                let mut any = false;
+                                for rec in records {
+                                    any |= self.accept(&rec, now);
+                                }
+                                if any {
+                                    deadline = Instant::now() + self.restart_timeout;
+                                }
+                            }
+                            Err(_) => bump(&self.counters.malformed, 1),
+                        }
+                    }
+                    Err(e) => {
+                        // ICMP port unreachable etc.: keep going; the timeout restarts.
+                        tracing::debug!(error = %e, "netft: recv error");
+                        tokio::time::sleep(Duration::from_millis(1)).await;
+                    }
+                },
+                () = tokio::time::sleep_until(deadline) => {
+                    bump(&self.counters.restarts, 1);
+                    self.command(start).await;
+                    deadline = Instant::now() + self.restart_timeout;
+                }
+            }
+        }
+    }
+
+    /// Sequence bookkeeping for one record; publishes it unless it is a duplicate or old.
+    fn accept(&mut self, rec: &RdtRecord, mono: u64) -> bool {
+        let seq = rec.rdt_sequence;
+        match self.last_sequence {
+            None => {
+                bump(&self.counters.streams, 1);
+                bump(&self.counters.lost, u64::from(seq.saturating_sub(1)));
+            }
+            Some(last) => {
+                let ahead = seq.wrapping_sub(last);
+                if ahead == 0 {
+                    bump(&self.counters.duplicates_or_reordered, 1);
+                    return false;
+                } else if ahead < 1 << 31 {
+                    bump(&self.counters.lost, u64::from(ahead - 1));
+                } else if self.new_stream_expected || seq == 1 {
+                    // The device began a new stream after our (re)start.
+                    bump(&self.counters.streams, 1);
+                    bump(&self.counters.lost, u64::from(seq.saturating_sub(1)));
+                } else {
+                    bump(&self.counters.duplicates_or_reordered, 1);
+                    return false;
+                }
+            }
+        }
+        if seq <= 1 || self.last_sequence.is_none() {
+            self.new_stream_expected = false;
+        }
+        self.last_sequence = Some(seq);
+        self.last_counts = Some(rec.counts);
+        if self.bias_pending {
+            self.bias.set(&rec.counts);
+            self.bias_pending = false;
+        }
+        match rec.status.severity() {
+            StatusSeverity::Healthy => {}
+            StatusSeverity::Warning => bump(&self.counters.status_warnings, 1),
+            StatusSeverity::Error => bump(&self.counters.status_errors, 1),
+        }
+        let wrench = self.calibration.wrench(&self.bias.apply(&rec.counts));
+        bump(&self.counters.records, 1);
+        self.tx.send_replace(Some(NetFtSample {
+            mono_ns: mono,
+            rdt_sequence: seq,
+            ft_sequence: rec.ft_sequence,
+            status: rec.status,
+            counts: rec.counts,
+            wrench,
+        }));
+        true
+    }
+}
