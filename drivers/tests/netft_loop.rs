@@ -319,9 +319,10 @@ async fn garbage_datagrams_counted_and_skipped() {
             .unwrap();
     }
     sleep(Duration::from_millis(400)).await;
+    emu.set_faults(FaultConfig::default());
+    sleep(Duration::from_millis(50)).await;
     let stats = driver.stats();
     driver.close().await.unwrap();
-    sleep(Duration::from_millis(20)).await;
     let e = emu.stats();
     assert!(e.garbage_sent > 10, "{e:?}");
     assert_eq!(stats.malformed, e.garbage_sent);
@@ -439,23 +440,30 @@ async fn status_faults_and_filter_reach_the_driver() {
         .unwrap();
     let mut driver = NetFtDriver::connect(driver_config(&emu)).await.unwrap();
     wait_records(&driver, 3).await;
-    // A 10 N step: a first-order 73 Hz filter needs about 2.2 ms to 63 %, 10 ms to 99 %.
+    // A 10 N step through the 73 Hz first-order filter: in the records the emulator sent, the
+    // remaining error shrinks by exp(-2π·73 Hz·1 ms) = 0.632 per record at 1000 Hz.
     wrench.set([0.0, 0.0, 10.0, 0.0, 0.0, 0.0]);
-    let mut first = None;
-    for _ in 0..100 {
-        let s = driver.next_sample().await.unwrap();
-        let fz = s.wrench.force_n[2];
-        if fz > 0.0 && first.is_none() {
-            first = Some(fz);
-        }
-        if fz > 9.9 {
-            break;
-        }
+    sleep(Duration::from_millis(60)).await;
+    let fz: Vec<f64> = emu
+        .sent_records()
+        .iter()
+        .map(|r| f64::from(r.counts[2]) / 1e6)
+        .skip_while(|&f| f == 0.0)
+        .take(6)
+        .collect();
+    assert_eq!(fz.len(), 6);
+    let decay = (-std::f64::consts::TAU * 73.0 / 1000.0).exp();
+    assert!(
+        fz[0] <= 10.0 * (1.0 - decay) + 1e-6,
+        "first filtered value {}",
+        fz[0]
+    );
+    for w in fz.windows(2) {
+        let ratio = (10.0 - w[1]) / (10.0 - w[0]);
+        assert!((ratio - decay).abs() < 1e-5, "{fz:?}");
     }
-    let first = first.unwrap();
-    assert!(first < 9.0, "the step is filtered, first value {first}");
     let s = driver.next_sample().await.unwrap();
-    assert!((s.wrench.force_n[2] - 10.0).abs() < 0.1);
+    assert!((s.wrench.force_n[2] - 10.0).abs() < 1e-3, "{:?}", s.wrench);
 
     emu.set_injected_status(0x0000_0004);
     sleep(Duration::from_millis(20)).await;

@@ -1,1 +1,33 @@
-//! Sawyer-style UDP interface: the bridge's client and the robot emulator (filled below).
+//! The Sawyer-style UDP interface (`protocol::sawyer`, one protobuf `Datagram` per UDP
+//! datagram) on tokio: the bridge's [`client`] and the robot [`emulator`], with Intera's
+//! semantics ([`state`]) and the arm's dynamics behind [`physics::SawyerPhysics`].
+//! Operation is described in `docs/sawyer.md`; the wire in `docs/sawyer-udp.md`.
+
+pub mod client;
+pub mod emulator;
+pub mod physics;
+pub mod state;
+
+pub use client::{JointSample, SawyerClient, SawyerClientConfig, SawyerClientStats, SawyerEvent};
+pub use emulator::{SawyerEmulator, SawyerEmulatorConfig, SawyerEmulatorStats};
+pub use physics::{
+    JointMeasurement, JointTarget, LagArm, LagArmParams, NEUTRAL_POSE, SawyerPhysics,
+};
+pub use state::{Button, RobotStateMachine, RobotStatus, Source};
+
+/// The sender timestamp of a datagram: monotonic ([`crate::netft::mono_ns`]) and wall clock.
+pub(crate) fn now_timestamp() -> protocol::sawyer::Timestamp {
+    let wall = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
+        .unwrap_or(0);
+    protocol::sawyer::Timestamp {
+        monotonic_ns: crate::netft::sim::mono_ns(),
+        wall_clock_ns: wall,
+    }
+}
+
+/// Seven joint values as a wire array.
+pub(crate) fn wire_joints(values: &physics::Joints) -> Vec<f64> {
+    values.to_vec()
+}

@@ -1,0 +1,346 @@
+//! Sawyer client against the emulator on 127.0.0.1 with an ephemeral port.
+
+use std::time::Duration;
+
+use drivers::netft::{FaultConfig, mono_ns};
+use drivers::sawyer::{
+    Button, LagArm, LagArmParams, NEUTRAL_POSE, SawyerClient, SawyerClientConfig, SawyerEmulator,
+    SawyerEmulatorConfig, SawyerEvent, Source,
+};
+use protocol::sawyer::{POSITION_UPPER_RAD, VELOCITY_LIMIT_RAD_S};
+use tokio::net::UdpSocket;
+use tokio::time::{Instant, sleep};
+
+const WAIT: Duration = Duration::from_secs(2);
+
+async fn pair(config: SawyerEmulatorConfig) -> (SawyerEmulator, SawyerClient) {
+    let emu = SawyerEmulator::start(config).await.unwrap();
+    let client = SawyerClient::connect(SawyerClientConfig {
+        local: "127.0.0.1:0".parse().unwrap(),
+        ..SawyerClientConfig::new(emu.addr())
+    })
+    .await
+    .unwrap();
+    (emu, client)
+}
+
+async fn enabled_pair(config: SawyerEmulatorConfig) -> (SawyerEmulator, SawyerClient) {
+    let (emu, mut client) = pair(config).await;
+    client.enable().await.unwrap();
+    client
+        .wait_status(|s| s.enabled, WAIT)
+        .await
+        .expect("enabled");
+    (emu, client)
+}
+
+/// Sends `velocity` every 10 ms (100 Hz) for `duration`, returning (send time of the first
+/// command in mono ns, samples received meanwhile).
+async fn drive(
+    client: &SawyerClient,
+    velocity: [f64; 7],
+    duration: Duration,
+) -> (u64, Vec<drivers::sawyer::JointSample>) {
+    let mut rx = client.joint_states();
+    rx.borrow_and_update();
+    let start = Instant::now();
+    let t0 = mono_ns();
+    let mut next = start;
+    let mut samples = Vec::new();
+    while start.elapsed() < duration {
+        if Instant::now() >= next {
+            client.send_velocity(velocity).await.unwrap();
+            next += Duration::from_millis(10);
+        }
+        if tokio::time::timeout_at(next, rx.changed()).await.is_ok()
+            && let Some(s) = *rx.borrow_and_update()
+        {
+            samples.push(s);
+        }
+    }
+    (t0, samples)
+}
+
+#[tokio::test]
+async fn velocity_tracking_follows_the_first_order_lag() {
+    // 10 Hz bandwidth (tau 15.9 ms) so that 1 ms timer steps are small against tau.
+    let bandwidth = 10.0;
+    let emu = SawyerEmulator::start_with(
+        SawyerEmulatorConfig::default(),
+        Box::new(LagArm::new(LagArmParams {
+            bandwidth_hz: bandwidth,
+            ..LagArmParams::default()
+        })),
+    )
+    .await
+    .unwrap();
+    let mut client = SawyerClient::connect(SawyerClientConfig {
+        local: "127.0.0.1:0".parse().unwrap(),
+        publish_rate_hz: Some(800),
+        ..SawyerClientConfig::new(emu.addr())
+    })
+    .await
+    .unwrap();
+    client.enable().await.unwrap();
+    client.wait_status(|s| s.enabled, WAIT).await.unwrap();
+    sleep(Duration::from_millis(50)).await;
+    assert_eq!(emu.publish_rate_hz(), 800);
+
+    let v = 0.5;
+    let mut cmd = [0.0; 7];
+    cmd[0] = v;
+    let (t0, samples) = drive(&client, cmd, Duration::from_millis(300)).await;
+    let tau = 1.0 / (std::f64::consts::TAU * bandwidth);
+    let model = |t: f64| {
+        if t <= 0.0 {
+            0.0
+        } else {
+            v * (1.0 - (-t / tau).exp())
+        }
+    };
+    let mut checked = 0;
+    for s in &samples {
+        // The robot stamped the sample when it measured it. Allow 3 ms for delivery and ticks
+        // late, and 2.5 ms early: a command is held over the whole physics step it arrived in.
+        let t = (s.sent_mono_ns as f64 - t0 as f64) * 1e-9;
+        let (lo, hi) = (model(t - 0.003), model(t + 0.0025));
+        assert!(
+            s.velocity[0] >= lo - 1e-6 && s.velocity[0] <= hi + 1e-6,
+            "t={t:.4}: dq={} outside [{lo}, {hi}]",
+            s.velocity[0]
+        );
+        assert!(s.velocity[1..].iter().all(|&x| x == 0.0));
+        checked += 1;
+    }
+    assert!(checked > 150, "{checked} samples at 800 Hz in 0.3 s");
+    // Near steady state: velocity at the command and the angle advanced by about v·(T − tau).
+    let last = samples.last().unwrap();
+    assert!((last.velocity[0] - v).abs() < 1e-3);
+    let t_last = (last.sent_mono_ns - t0) as f64 * 1e-9;
+    let expected = v * (t_last - tau);
+    assert!(
+        (last.position[0] - NEUTRAL_POSE[0] - expected).abs() < 0.003,
+        "moved {} expected {expected}",
+        last.position[0] - NEUTRAL_POSE[0]
+    );
+}
+
+#[tokio::test]
+async fn velocity_and_position_limits() {
+    let (emu, client) = enabled_pair(SawyerEmulatorConfig::default()).await;
+    // j0 asked for 5 rad/s gets its 1.74 rad/s limit; j5 runs into its upper limit.
+    let mut cmd = [0.0; 7];
+    cmd[0] = 5.0;
+    cmd[5] = -3.0;
+    let (_, samples) = drive(&client, cmd, Duration::from_millis(250)).await;
+    let max_j0 = samples.iter().map(|s| s.velocity[0]).fold(0.0, f64::max);
+    assert!((max_j0 - VELOCITY_LIMIT_RAD_S[0]).abs() < 1e-6, "{max_j0}");
+    let mut cmd = [0.0; 7];
+    cmd[5] = 3.4;
+    drive(&client, cmd, Duration::from_millis(1300)).await;
+    let m = emu.measure();
+    assert_eq!(m.position[5], POSITION_UPPER_RAD[5]);
+    assert_eq!(m.velocity[5], 0.0);
+}
+
+#[tokio::test]
+async fn command_timeout_holds_position() {
+    let (emu, client) = enabled_pair(SawyerEmulatorConfig::default()).await;
+    assert_eq!(emu.command_timeout_s(), 0.2);
+    let mut cmd = [0.0; 7];
+    cmd[1] = 0.4;
+    drive(&client, cmd, Duration::from_millis(150)).await;
+    assert!(!emu.holding());
+    // Commands stop: for the next 0.2 s the robot keeps going at the last velocity.
+    sleep(Duration::from_millis(120)).await;
+    let moving = client.latest().unwrap();
+    assert!(
+        (moving.velocity[1] - 0.4).abs() < 1e-3,
+        "{}",
+        moving.velocity[1]
+    );
+    assert_eq!(emu.stats().timeouts, 0);
+    sleep(Duration::from_millis(180)).await;
+    assert_eq!(emu.stats().timeouts, 1);
+    assert!(emu.holding());
+    let held = emu.measure();
+    sleep(Duration::from_millis(300)).await;
+    let later = emu.measure();
+    assert!(later.velocity[1].abs() < 1e-3, "{}", later.velocity[1]);
+    assert!(
+        (later.position[1] - held.position[1]).abs() < 0.01,
+        "holds: {} vs {}",
+        later.position[1],
+        held.position[1]
+    );
+    assert_eq!(emu.status().enabled, true, "a timeout does not disable");
+
+    // A shorter timeout set by the client takes effect (clamped to at most 1 s).
+    client.set_command_timeout(5.0).await.unwrap();
+    sleep(Duration::from_millis(30)).await;
+    assert_eq!(emu.command_timeout_s(), 1.0);
+}
+
+#[tokio::test]
+async fn estop_reset_and_software_stop_events() {
+    let (emu, mut client) = pair(SawyerEmulatorConfig::default()).await;
+    let first = client.next_event(WAIT).await.unwrap();
+    assert!(matches!(first, SawyerEvent::Connected(s) if !s.enabled && !s.stopped));
+    client.enable().await.unwrap();
+    assert_eq!(client.next_event(WAIT).await, Some(SawyerEvent::Enabled));
+
+    let mut cmd = [0.0; 7];
+    cmd[0] = 0.5;
+    drive(&client, cmd, Duration::from_millis(100)).await;
+    emu.press_estop();
+    let mut events = Vec::new();
+    while let Some(e) = client.next_event(Duration::from_millis(300)).await {
+        events.push(e);
+        if e == SawyerEvent::Disabled {
+            break;
+        }
+    }
+    assert_eq!(
+        events,
+        vec![
+            SawyerEvent::Stopped {
+                button: Button::Pressed,
+                source: Source::User
+            },
+            SawyerEvent::EstopButton(Button::Pressed),
+            SawyerEvent::Disabled
+        ]
+    );
+    // Brakes: joints stop at once, commands are ignored.
+    drive(&client, cmd, Duration::from_millis(50)).await;
+    assert_eq!(emu.measure().velocity, [0.0; 7]);
+    assert!(emu.stats().commands_ignored > 0);
+
+    // Enable and reset are refused while the button is pressed.
+    client.enable().await.unwrap();
+    client.reset().await.unwrap();
+    sleep(Duration::from_millis(50)).await;
+    assert!(emu.status().stopped && !emu.status().enabled);
+    assert_eq!(emu.stats().refused, 2);
+    emu.release_estop();
+    assert_eq!(
+        client.next_event(WAIT).await,
+        Some(SawyerEvent::EstopButton(Button::Released))
+    );
+    client.reset().await.unwrap();
+    let cleared: Vec<SawyerEvent> = [
+        client.next_event(WAIT).await.unwrap(),
+        client.next_event(WAIT).await.unwrap(),
+    ]
+    .to_vec();
+    assert_eq!(
+        cleared,
+        vec![
+            SawyerEvent::EstopButton(Button::Unpressed),
+            SawyerEvent::StopCleared
+        ]
+    );
+    assert!(
+        !client.robot_status().unwrap().enabled,
+        "reset leaves it disabled"
+    );
+    client.enable().await.unwrap();
+    assert_eq!(client.next_event(WAIT).await, Some(SawyerEvent::Enabled));
+
+    // A joint fault: stopped with error from the FAULT source.
+    emu.joint_fault();
+    let mut events = Vec::new();
+    while let Some(e) = client.next_event(Duration::from_millis(200)).await {
+        events.push(e);
+    }
+    assert!(events.contains(&SawyerEvent::Stopped {
+        button: Button::Unknown,
+        source: Source::Fault
+    }));
+    assert!(events.contains(&SawyerEvent::ErrorRaised {
+        source: Source::Fault
+    }));
+    client.reset().await.unwrap();
+    client.wait_status(|s| !s.stopped, WAIT).await.unwrap();
+    let events = client.drain_events();
+    assert!(events.contains(&SawyerEvent::ErrorCleared), "{events:?}");
+
+    // Software stop from the client.
+    client.enable().await.unwrap();
+    client.wait_status(|s| s.enabled, WAIT).await.unwrap();
+    client.drain_events();
+    client.stop().await.unwrap();
+    let s = client.wait_status(|s| s.stopped, WAIT).await.unwrap();
+    assert_eq!(s.estop_button, Button::Unknown);
+}
+
+#[tokio::test]
+async fn garbage_gaps_foreign_and_staleness() {
+    let config = SawyerEmulatorConfig {
+        publish_rate_hz: 500,
+        faults: FaultConfig {
+            garbage_probability: 0.1,
+            drop_probability: 0.05,
+            seed: 9,
+            ..FaultConfig::default()
+        },
+        ..SawyerEmulatorConfig::default()
+    };
+    let (emu, mut client) = pair(config).await;
+    // Garbage to the robot is counted there too.
+    let stranger = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    stranger
+        .send_to(b"\x01\x02garbage", emu.addr())
+        .await
+        .unwrap();
+    // Datagrams from a stranger to the client are ignored.
+    let addr = client.local_addr().unwrap();
+    for _ in 0..4 {
+        stranger.send_to(b"not from the robot", addr).await.unwrap();
+    }
+    sleep(Duration::from_millis(500)).await;
+    emu.set_faults(FaultConfig::default());
+    sleep(Duration::from_millis(30)).await;
+    let stats = client.stats();
+    let e = emu.stats();
+    assert!(e.garbage_sent > 10, "{e:?}");
+    assert_eq!(stats.malformed, e.garbage_sent);
+    assert_eq!(stats.lost, e.dropped, "{stats:?} {e:?}");
+    assert_eq!(stats.foreign, 4);
+    assert_eq!(e.bad_datagrams, 1);
+    assert!(stats.joint_states > 150, "{stats:?}");
+
+    // The robot PC stalls for 200 ms: one stale event, then resumed.
+    client.drain_events();
+    emu.pause_publishing(Duration::from_millis(200));
+    let e1 = client.next_event(Duration::from_millis(150)).await;
+    assert!(matches!(e1, Some(SawyerEvent::JointStateStale { age_ms }) if age_ms >= 50));
+    assert!(client.is_stale());
+    let e2 = client.next_event(Duration::from_millis(400)).await;
+    assert_eq!(e2, Some(SawyerEvent::JointStateResumed));
+    assert!(!client.is_stale());
+    assert_eq!(client.stats().stale, 1);
+}
+
+#[tokio::test]
+async fn publish_rate_default_and_settable() {
+    let (emu, client) = pair(SawyerEmulatorConfig::default()).await;
+    sleep(Duration::from_millis(50)).await;
+    let a = client.stats().joint_states;
+    sleep(Duration::from_millis(500)).await;
+    let n = client.stats().joint_states - a;
+    assert!((40..=60).contains(&n), "{n} JointStates in 0.5 s at 100 Hz");
+    client.set_publish_rate(800).await.unwrap();
+    sleep(Duration::from_millis(50)).await;
+    let a = client.stats().joint_states;
+    sleep(Duration::from_millis(500)).await;
+    let n = client.stats().joint_states - a;
+    assert_eq!(emu.publish_rate_hz(), 800);
+    assert!(
+        (320..=440).contains(&n),
+        "{n} JointStates in 0.5 s at 800 Hz"
+    );
+    let s = client.latest().unwrap();
+    assert_eq!(s.position, NEUTRAL_POSE);
+    assert!(s.mono_ns >= s.sent_mono_ns);
+}
