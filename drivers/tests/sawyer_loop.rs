@@ -173,7 +173,7 @@ async fn command_timeout_holds_position() {
         later.position[1],
         held.position[1]
     );
-    assert_eq!(emu.status().enabled, true, "a timeout does not disable");
+    assert!(emu.status().enabled, "a timeout does not disable");
 
     // A shorter timeout set by the client takes effect (clamped to at most 1 s).
     client.set_command_timeout(5.0).await.unwrap();
