@@ -106,6 +106,17 @@ async fn calibration_from_tcp_and_http_and_scaled_values() {
     assert_eq!(ft.counts, [375, -500, 2452, 25, -50, 75]);
     assert_eq!(ft.status, 0);
 
+    // netftcalapi.xml carries the same counts per unit.
+    let body = drivers::netft::http::get(emu.http_addr(), "/netftcalapi.xml", timeout)
+        .await
+        .unwrap();
+    let calxml = protocol::netft::NetFtCalibrationXml::parse_bytes(&body).unwrap();
+    assert_eq!(
+        (calxml.counts_per_force, calxml.counts_per_torque),
+        (1_000_000, 1000)
+    );
+    assert_eq!(calxml.serial, "EMU-0001");
+
     for from in [CalibrationFrom::Tcp, CalibrationFrom::Http] {
         let mut driver = NetFtDriver::connect(NetFtDriverConfig {
             calibration: from,
@@ -126,6 +137,15 @@ async fn calibration_from_tcp_and_http_and_scaled_values() {
         assert_eq!(s.severity(), StatusSeverity::Healthy);
         driver.close().await.unwrap();
     }
+
+    // READFT with the bias bit: the device zeroes itself, RDT then reports zero counts too.
+    let ft = read_ft_tcp(emu.tcp_addr(), SysCommands(SysCommands::BIAS), timeout)
+        .await
+        .unwrap();
+    assert_eq!(ft.counts, [0; 6]);
+    let mut driver = NetFtDriver::connect(driver_config(&emu)).await.unwrap();
+    assert_eq!(driver.next_sample().await.unwrap().counts, [0; 6]);
+    driver.close().await.unwrap();
 }
 
 #[tokio::test]
