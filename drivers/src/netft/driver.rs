@@ -364,8 +364,7 @@ impl NetFtDriver {
             calibration,
             bias: SoftwareBias::new(),
             bias_pending: false,
-            last_sequence: None,
-            new_stream_expected: true,
+            tracker: SequenceTracker::default(),
             last_counts: None,
             counters: Arc::clone(&counters),
             tx,
@@ -483,8 +482,7 @@ struct Reader {
     calibration: Calibration,
     bias: SoftwareBias,
     bias_pending: bool,
-    last_sequence: Option<u32>,
-    new_stream_expected: bool,
+    tracker: SequenceTracker,
     last_counts: Option<[i32; 6]>,
     counters: Arc<Counters>,
     tx: watch::Sender<Option<NetFtSample>>,
@@ -502,7 +500,7 @@ impl Reader {
         }
         if command.starts_stream() {
             bump(&self.counters.starts_sent, 1);
-            self.new_stream_expected = true;
+            self.tracker.expect_new_stream();
         }
     }
 
@@ -578,32 +576,18 @@ impl Reader {
     /// Sequence bookkeeping for one record; publishes it unless it is a duplicate or old.
     fn accept(&mut self, rec: &RdtRecord, mono: u64) -> bool {
         let seq = rec.rdt_sequence;
-        match self.last_sequence {
-            None => {
-                bump(&self.counters.streams, 1);
-                bump(&self.counters.lost, u64::from(seq.saturating_sub(1)));
-            }
-            Some(last) => {
-                let ahead = seq.wrapping_sub(last);
-                if ahead == 0 {
-                    bump(&self.counters.duplicates_or_reordered, 1);
-                    return false;
-                } else if ahead < 1 << 31 {
-                    bump(&self.counters.lost, u64::from(ahead - 1));
-                } else if self.new_stream_expected || seq == 1 {
-                    // The device began a new stream after our (re)start.
+        match self.tracker.observe(seq, rec.ft_sequence) {
+            Verdict::Accept { lost, new_stream } => {
+                bump(&self.counters.lost, u64::from(lost));
+                if new_stream {
                     bump(&self.counters.streams, 1);
-                    bump(&self.counters.lost, u64::from(seq.saturating_sub(1)));
-                } else {
-                    bump(&self.counters.duplicates_or_reordered, 1);
-                    return false;
                 }
             }
+            Verdict::Duplicate | Verdict::Reordered => {
+                bump(&self.counters.duplicates_or_reordered, 1);
+                return false;
+            }
         }
-        if seq <= 1 || self.last_sequence.is_none() {
-            self.new_stream_expected = false;
-        }
-        self.last_sequence = Some(seq);
         self.last_counts = Some(rec.counts);
         if self.bias_pending {
             self.bias.set(&rec.counts);
@@ -625,5 +609,141 @@ impl Reader {
             wrench,
         }));
         true
+    }
+}
+
+/// What [`SequenceTracker::observe`] makes of a record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Publish it; `lost` records are missing before it; `new_stream` if a stream began.
+    Accept {
+        /// Records missing between the previous accepted one and this one.
+        lost: u32,
+        /// This record starts a new stream.
+        new_stream: bool,
+    },
+    /// Same `rdt_sequence` as the previous record.
+    Duplicate,
+    /// Older than the previous record (delayed, or from a stream already replaced).
+    Reordered,
+}
+
+/// Loss and order bookkeeping over `rdt_sequence` (per stream, from 1, wrapping after
+/// 2^32 − 1) and `ft_sequence` (the device's counter, never reset by requests).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SequenceTracker {
+    last: Option<(u32, u32)>,
+    new_stream_expected: bool,
+}
+
+impl Default for SequenceTracker {
+    fn default() -> Self {
+        Self {
+            last: None,
+            new_stream_expected: true,
+        }
+    }
+}
+
+/// `a` is after `b` on a wrapping 32-bit counter.
+fn after(a: u32, b: u32) -> bool {
+    let d = a.wrapping_sub(b);
+    d != 0 && d < 1 << 31
+}
+
+impl SequenceTracker {
+    /// A start command was sent: the device will begin a new stream at `rdt_sequence` 1.
+    pub fn expect_new_stream(&mut self) {
+        self.new_stream_expected = true;
+    }
+
+    /// Classifies the next record.
+    pub fn observe(&mut self, rdt_sequence: u32, ft_sequence: u32) -> Verdict {
+        let verdict = match self.last {
+            None => Verdict::Accept {
+                lost: rdt_sequence.saturating_sub(1),
+                new_stream: true,
+            },
+            Some((last_rdt, last_ft)) => {
+                if rdt_sequence == last_rdt && ft_sequence == last_ft {
+                    Verdict::Duplicate
+                } else if after(rdt_sequence, last_rdt) && !after(last_ft, ft_sequence) {
+                    Verdict::Accept {
+                        lost: rdt_sequence.wrapping_sub(last_rdt) - 1,
+                        new_stream: false,
+                    }
+                } else if self.new_stream_expected
+                    && !after(rdt_sequence, last_rdt)
+                    && after(ft_sequence, last_ft)
+                {
+                    // Back near the start with newer device samples: the stream we asked for.
+                    Verdict::Accept {
+                        lost: rdt_sequence.saturating_sub(1),
+                        new_stream: true,
+                    }
+                } else if rdt_sequence == 1 && !after(last_ft, ft_sequence) {
+                    // A new stream we did not ask for (someone else's start on the device).
+                    Verdict::Accept {
+                        lost: 0,
+                        new_stream: true,
+                    }
+                } else {
+                    Verdict::Reordered
+                }
+            }
+        };
+        if let Verdict::Accept { new_stream, .. } = verdict {
+            if new_stream {
+                self.new_stream_expected = false;
+            }
+            self.last = Some((rdt_sequence, ft_sequence));
+        }
+        verdict
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn accept(lost: u32, new_stream: bool) -> Verdict {
+        Verdict::Accept { lost, new_stream }
+    }
+
+    #[test]
+    fn gaps_duplicates_and_wrap() {
+        let mut t = SequenceTracker::default();
+        assert_eq!(t.observe(1, 100), accept(0, true));
+        assert_eq!(t.observe(2, 101), accept(0, false));
+        assert_eq!(t.observe(2, 101), Verdict::Duplicate);
+        assert_eq!(t.observe(5, 104), accept(2, false));
+        assert_eq!(t.observe(4, 103), Verdict::Reordered, "delayed record");
+        let mut t = SequenceTracker::default();
+        assert_eq!(t.observe(u32::MAX - 1, 7), accept(u32::MAX - 2, true));
+        assert_eq!(t.observe(u32::MAX, 8), accept(0, false));
+        assert_eq!(t.observe(0, 9), accept(0, false), "wraps to 0");
+        assert_eq!(t.observe(2, 11), accept(1, false));
+        // ft_sequence also wraps.
+        let mut t = SequenceTracker::default();
+        t.observe(1, u32::MAX);
+        assert_eq!(t.observe(2, 0), accept(0, false));
+    }
+
+    #[test]
+    fn restarts_and_stale_records_of_an_old_stream() {
+        let mut t = SequenceTracker::default();
+        t.observe(1, 10);
+        t.observe(500, 509);
+        t.expect_new_stream();
+        // A record of the old stream still in flight: newer rdt_sequence, accepted.
+        assert_eq!(t.observe(501, 510), accept(0, false));
+        // The new stream, its first record lost.
+        assert_eq!(t.observe(2, 600), accept(1, true));
+        assert_eq!(t.observe(3, 601), accept(0, false));
+        // An old-stream record arriving late is not counted as a huge gap.
+        assert_eq!(t.observe(502, 511), Verdict::Reordered);
+        assert_eq!(t.observe(4, 602), accept(0, false));
+        // A stream started by someone else, not asked for.
+        assert_eq!(t.observe(1, 700), accept(0, true));
     }
 }

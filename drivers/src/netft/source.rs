@@ -212,7 +212,8 @@ impl SensorState {
         if status != 0 {
             status |= status_bits::SUMMARY;
         }
-        let ft_sequence = ((t.max(0.0) * self.model.internal_rate_hz) as u64 & 0xFFFF_FFFF) as u32;
+        let ft_sequence =
+            ((t.max(0.0) * self.model.internal_rate_hz + 1e-6) as u64 & 0xFFFF_FFFF) as u32;
         Reading {
             ft_sequence,
             status,
