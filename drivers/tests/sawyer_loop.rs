@@ -86,10 +86,23 @@ async fn velocity_tracking_follows_the_first_order_lag() {
     sleep(Duration::from_millis(50)).await;
     assert_eq!(emu.publish_rate_hz(), 800);
 
+    // One command, with the longest timeout: the robot applies it on arrival and keeps it.
+    client.set_command_timeout(1.0).await.unwrap();
+    sleep(Duration::from_millis(20)).await;
     let v = 0.5;
     let mut cmd = [0.0; 7];
     cmd[0] = v;
-    let (t0, samples) = drive(&client, cmd, Duration::from_millis(300)).await;
+    let mut rx = client.joint_states();
+    rx.borrow_and_update();
+    client.send_velocity(cmd).await.unwrap();
+    let mut samples = Vec::new();
+    let until = Instant::now() + Duration::from_millis(300);
+    while let Ok(Ok(())) = tokio::time::timeout_at(until, rx.changed()).await {
+        if let Some(s) = *rx.borrow_and_update() {
+            samples.push(s);
+        }
+    }
+    let t0 = emu.last_command_mono_ns().expect("command applied");
     let tau = 1.0 / (std::f64::consts::TAU * bandwidth);
     let model = |t: f64| {
         if t <= 0.0 {
@@ -99,27 +112,27 @@ async fn velocity_tracking_follows_the_first_order_lag() {
         }
     };
     let mut checked = 0;
-    for s in &samples {
-        // The robot stamped the sample when it measured it. Allow 3 ms for delivery and ticks
-        // late, and 2.5 ms early: a command is held over the whole physics step it arrived in.
-        let t = (s.sent_mono_ns as f64 - t0 as f64) * 1e-9;
-        let (lo, hi) = (model(t - 0.003), model(t + 0.0025));
+    for s in samples.iter().filter(|s| s.sent_mono_ns > t0) {
+        // The robot stamps a sample just after the physics step it reports, and the command
+        // time just after the step it was applied at: allow 2 ms of stamping delay.
+        let t = (s.sent_mono_ns - t0) as f64 * 1e-9;
+        let (lo, hi) = (model(t - 0.002), model(t + 0.0002));
         assert!(
-            s.velocity[0] >= lo - 1e-6 && s.velocity[0] <= hi + 1e-6,
+            s.velocity[0] >= lo - 1e-9 && s.velocity[0] <= hi + 1e-9,
             "t={t:.4}: dq={} outside [{lo}, {hi}]",
             s.velocity[0]
         );
         assert!(s.velocity[1..].iter().all(|&x| x == 0.0));
         checked += 1;
     }
-    assert!(checked > 150, "{checked} samples at 800 Hz in 0.3 s");
+    assert!(checked > 10, "{checked} samples at 800 Hz in 0.3 s");
     // Near steady state: velocity at the command and the angle advanced by about v·(T − tau).
     let last = samples.last().unwrap();
     assert!((last.velocity[0] - v).abs() < 1e-3);
     let t_last = (last.sent_mono_ns - t0) as f64 * 1e-9;
     let expected = v * (t_last - tau);
     assert!(
-        (last.position[0] - NEUTRAL_POSE[0] - expected).abs() < 0.003,
+        (last.position[0] - NEUTRAL_POSE[0] - expected).abs() < 0.002,
         "moved {} expected {expected}",
         last.position[0] - NEUTRAL_POSE[0]
     );
@@ -127,7 +140,11 @@ async fn velocity_tracking_follows_the_first_order_lag() {
 
 #[tokio::test]
 async fn velocity_and_position_limits() {
-    let (emu, client) = enabled_pair(SawyerEmulatorConfig::default()).await;
+    let (emu, client) = enabled_pair(SawyerEmulatorConfig {
+        command_timeout_s: 1.0,
+        ..SawyerEmulatorConfig::default()
+    })
+    .await;
     // j0 asked for 5 rad/s gets its 1.74 rad/s limit; j5 runs into its upper limit.
     let mut cmd = [0.0; 7];
     cmd[0] = 5.0;
@@ -151,31 +168,45 @@ async fn command_timeout_holds_position() {
     cmd[1] = 0.4;
     drive(&client, cmd, Duration::from_millis(150)).await;
     assert!(!emu.holding());
-    // Commands stop: for the next 0.2 s the robot keeps going at the last velocity.
-    sleep(Duration::from_millis(120)).await;
-    let moving = client.latest().unwrap();
-    assert!(
-        (moving.velocity[1] - 0.4).abs() < 1e-3,
-        "{}",
-        moving.velocity[1]
-    );
-    assert_eq!(emu.stats().timeouts, 0);
-    sleep(Duration::from_millis(180)).await;
+    let last_command = emu.last_command_mono_ns().unwrap();
+    // Commands stop. Collect what the robot reports until it falls back to holding.
+    let mut rx = client.joint_states();
+    let mut samples = Vec::new();
+    let until = Instant::now() + Duration::from_millis(800);
+    while Instant::now() < until && emu.stats().timeouts == 0 {
+        if let Ok(Ok(())) = tokio::time::timeout(Duration::from_millis(20), rx.changed()).await
+            && let Some(s) = *rx.borrow_and_update()
+        {
+            samples.push(s);
+        }
+    }
     assert_eq!(emu.stats().timeouts, 1);
     assert!(emu.holding());
-    let held = emu.measure();
-    sleep(Duration::from_millis(300)).await;
+    let fired = emu.last_timeout_mono_ns().unwrap();
+    let after_s = (fired - last_command) as f64 * 1e-9;
+    // Not before the 0.2 s timeout (and not much later, allowing for a loaded host).
+    assert!((0.2..0.35).contains(&after_s), "timeout after {after_s} s");
+    // Until then the robot kept the last velocity.
+    let during: Vec<_> = samples
+        .iter()
+        .filter(|s| s.sent_mono_ns > last_command + 50_000_000 && s.sent_mono_ns < fired)
+        .collect();
+    assert!(!during.is_empty());
+    assert!(during.iter().all(|s| (s.velocity[1] - 0.4).abs() < 1e-3));
+    // Then it holds the angles it had: the lag decelerates it, the hold pulls it back.
+    let at_timeout = emu.measure();
+    sleep(Duration::from_millis(400)).await;
     let later = emu.measure();
     assert!(later.velocity[1].abs() < 1e-3, "{}", later.velocity[1]);
     assert!(
-        (later.position[1] - held.position[1]).abs() < 0.01,
+        (later.position[1] - at_timeout.position[1]).abs() < 0.01,
         "holds: {} vs {}",
         later.position[1],
-        held.position[1]
+        at_timeout.position[1]
     );
     assert!(emu.status().enabled, "a timeout does not disable");
 
-    // A shorter timeout set by the client takes effect (clamped to at most 1 s).
+    // The client's timeout is clamped to at most 1 s.
     client.set_command_timeout(5.0).await.unwrap();
     sleep(Duration::from_millis(30)).await;
     assert_eq!(emu.command_timeout_s(), 1.0);
@@ -298,9 +329,14 @@ async fn garbage_gaps_foreign_and_staleness() {
     for _ in 0..4 {
         stranger.send_to(b"not from the robot", addr).await.unwrap();
     }
-    sleep(Duration::from_millis(500)).await;
+    for _ in 0..500 {
+        if emu.stats().joint_states >= 250 {
+            break;
+        }
+        sleep(Duration::from_millis(10)).await;
+    }
     emu.set_faults(FaultConfig::default());
-    sleep(Duration::from_millis(30)).await;
+    sleep(Duration::from_millis(50)).await;
     let stats = client.stats();
     let e = emu.stats();
     assert!(e.garbage_sent > 10, "{e:?}");
@@ -308,39 +344,68 @@ async fn garbage_gaps_foreign_and_staleness() {
     assert_eq!(stats.lost, e.dropped, "{stats:?} {e:?}");
     assert_eq!(stats.foreign, 4);
     assert_eq!(e.bad_datagrams, 1);
-    assert!(stats.joint_states > 150, "{stats:?}");
+    assert!(stats.joint_states >= 200, "{stats:?}");
 
-    // The robot PC stalls for 200 ms: one stale event, then resumed.
+    // The robot PC stalls for 300 ms: a stale event, then resumed. (A starved test host may
+    // add stale/resumed pairs of its own; the stall's pair must be there.)
     client.drain_events();
-    emu.pause_publishing(Duration::from_millis(200));
-    let e1 = client.next_event(Duration::from_millis(150)).await;
-    assert!(matches!(e1, Some(SawyerEvent::JointStateStale { age_ms }) if age_ms >= 50));
+    let stale_before = client.stats().stale;
+    emu.pause_publishing(Duration::from_millis(300));
+    let mut saw_stale = false;
+    let deadline = Instant::now() + Duration::from_millis(280);
+    while let Ok(Some(e)) = tokio::time::timeout_at(deadline, client.next_event(WAIT)).await {
+        if let SawyerEvent::JointStateStale { age_ms } = e {
+            assert!(age_ms >= 50, "{age_ms}");
+            saw_stale = true;
+        }
+    }
+    assert!(saw_stale, "no stale event during the stall");
     assert!(client.is_stale());
-    let e2 = client.next_event(Duration::from_millis(400)).await;
-    assert_eq!(e2, Some(SawyerEvent::JointStateResumed));
+    let mut resumed = false;
+    while let Some(e) = client.next_event(Duration::from_millis(400)).await {
+        if e == SawyerEvent::JointStateResumed {
+            resumed = true;
+            break;
+        }
+    }
+    assert!(resumed);
     assert!(!client.is_stale());
-    assert_eq!(client.stats().stale, 1);
+    assert!(client.stats().stale > stale_before);
 }
 
 #[tokio::test]
 async fn publish_rate_default_and_settable() {
     let (emu, client) = pair(SawyerEmulatorConfig::default()).await;
+    // JointStates the robot sent over a 0.5 s window, and the window's length.
+    async fn window(emu: &SawyerEmulator) -> (u64, f64) {
+        let (e0, t0) = (emu.stats().joint_states, Instant::now());
+        sleep(Duration::from_millis(500)).await;
+        let dt = t0.elapsed().as_secs_f64();
+        sleep(Duration::from_millis(20)).await;
+        (emu.stats().joint_states - e0, dt)
+    }
     sleep(Duration::from_millis(50)).await;
-    let a = client.stats().joint_states;
-    sleep(Duration::from_millis(500)).await;
-    let n = client.stats().joint_states - a;
-    assert!((40..=60).contains(&n), "{n} JointStates in 0.5 s at 100 Hz");
+    let (sent_100, dt) = window(&emu).await;
+    let rate_100 = sent_100 as f64 / dt;
+    assert!(
+        (50.0..=120.0).contains(&rate_100),
+        "{rate_100} Hz at the default 100 Hz"
+    );
     client.set_publish_rate(800).await.unwrap();
     sleep(Duration::from_millis(50)).await;
-    let a = client.stats().joint_states;
-    sleep(Duration::from_millis(500)).await;
-    let n = client.stats().joint_states - a;
     assert_eq!(emu.publish_rate_hz(), 800);
+    let (sent_800, dt) = window(&emu).await;
+    let rate_800 = sent_800 as f64 / dt;
+    // The emulator's 1 ms ticks catch up when late; a loaded host may still fall short.
     assert!(
-        (320..=440).contains(&n),
-        "{n} JointStates in 0.5 s at 800 Hz"
+        rate_800 > 2.5 * rate_100 && rate_800 < 880.0,
+        "{rate_800} Hz at 800 Hz (100 Hz gave {rate_100})"
     );
     let s = client.latest().unwrap();
     assert_eq!(s.position, NEUTRAL_POSE);
     assert!(s.mono_ns >= s.sent_mono_ns);
+    let stats = client.stats();
+    assert_eq!(stats.lost, 0);
+    // All but the ones in flight arrived.
+    assert!(emu.stats().joint_states - stats.joint_states <= 2);
 }

@@ -439,8 +439,8 @@ impl NetFtDriver {
         self.control.send(c).map_err(|_| NetFtDriverError::Closed)
     }
 
-    /// Sends stop and ends the reader.
-    pub async fn close(mut self) -> Result<(), NetFtDriverError> {
+    /// Sends stop, ends the reader and returns the final counters.
+    pub async fn close(mut self) -> Result<NetFtStats, NetFtDriverError> {
         let (tx, rx) = oneshot::channel();
         let sent = self.control.send(Control::Close(tx)).is_ok();
         if sent {
@@ -452,7 +452,7 @@ impl NetFtDriver {
         if !sent {
             send_stop_now(&self.socket, self.sensor_rdt);
         }
-        Ok(())
+        Ok(self.counters.snapshot())
     }
 }
 

@@ -129,6 +129,9 @@ struct Inner {
     physics: Box<dyn SawyerPhysics>,
     mode: ActiveMode,
     last_command_at: Option<Instant>,
+    last_command_mono_ns: Option<u64>,
+    last_timeout_mono_ns: Option<u64>,
+    last_step: Instant,
     timeout_s: f64,
     publish_rate_hz: u32,
     speed_ratio: f64,
@@ -191,6 +194,9 @@ impl SawyerEmulator {
                 physics,
                 mode: ActiveMode::Hold(q0),
                 last_command_at: None,
+                last_command_mono_ns: None,
+                last_timeout_mono_ns: None,
+                last_step: Instant::now(),
                 timeout_s: config.command_timeout_s.clamp(0.0, MAX_COMMAND_TIMEOUT_S),
                 publish_rate_hz: config.publish_rate_hz.clamp(1, MAX_PUBLISH_RATE_HZ),
                 speed_ratio: config.speed_ratio.clamp(0.0, 1.0),
@@ -240,6 +246,16 @@ impl SawyerEmulator {
         self.shared.with(|i| i.timeout_s)
     }
 
+    /// When the last JointCommand was applied (monotonic ns, [`crate::netft::mono_ns`]).
+    pub fn last_command_mono_ns(&self) -> Option<u64> {
+        self.shared.with(|i| i.last_command_mono_ns)
+    }
+
+    /// When the last command timeout fell back to position hold (monotonic ns).
+    pub fn last_timeout_mono_ns(&self) -> Option<u64> {
+        self.shared.with(|i| i.last_timeout_mono_ns)
+    }
+
     /// Whether the controller is holding position (start-up, timeout, disable).
     pub fn holding(&self) -> bool {
         self.shared.with(|i| matches!(i.mode, ActiveMode::Hold(_)))
@@ -247,6 +263,7 @@ impl SawyerEmulator {
 
     fn change(&self, f: impl FnOnce(&mut RobotStateMachine)) {
         self.shared.with(|i| {
+            step(&self.shared, i, Instant::now());
             f(&mut i.machine);
             let q = i.physics.measure().position;
             if !i.machine.status().can_move() {
@@ -359,6 +376,10 @@ fn handle(shared: &Shared, inner: &mut Inner, from: SocketAddr, d: Datagram) {
             .fetch_add(d.sequence - last - 1, Ordering::Relaxed);
     }
     inner.last_rx_sequence = Some(d.sequence);
+    // Advance the physics to now under the old target, so a command takes effect from its
+    // arrival, not from the start of the tick it arrived in.
+    let now = Instant::now();
+    step(shared, inner, now);
     let q = inner.physics.measure().position;
     let before = inner.machine.status();
     // Every request is answered by a RobotState, so a client sees refusals too.
@@ -370,7 +391,8 @@ fn handle(shared: &Shared, inner: &mut Inner, from: SocketAddr, d: Datagram) {
         Some(Body::JointCommand(cmd)) => {
             if inner.machine.status().can_move() {
                 inner.mode = mode_of(&cmd, &q, inner.mode);
-                inner.last_command_at = Some(Instant::now());
+                inner.last_command_at = Some(now);
+                inner.last_command_mono_ns = Some(crate::netft::sim::mono_ns());
                 bump(&c.commands);
             } else {
                 bump(&c.commands_ignored);
@@ -450,10 +472,10 @@ async fn tick_loop(socket: Arc<UdpSocket>, shared: Arc<Shared>) {
     let period = Duration::from_secs_f64(1.0 / shared.config.physics_rate_hz.clamp(1.0, 10_000.0));
     let state_period =
         Duration::from_secs_f64(1.0 / shared.config.robot_state_rate_hz.clamp(0.1, 1000.0));
-    let mut last = Instant::now();
-    let mut next_tick = last + period;
-    let mut next_publish = last;
-    let mut next_state = last;
+    let begin = Instant::now();
+    let mut next_tick = begin + period;
+    let mut next_publish = begin;
+    let mut next_state = begin;
     let mut outbox: Vec<Datagram> = Vec::with_capacity(4);
     loop {
         tokio::time::sleep_until(next_tick.into()).await;
@@ -464,11 +486,9 @@ async fn tick_loop(socket: Arc<UdpSocket>, shared: Arc<Shared>) {
         if next_tick + period * 10 < now {
             next_tick = now + period;
         }
-        let dt = now.duration_since(last).as_secs_f64();
-        last = now;
         outbox.clear();
         shared.with(|inner| {
-            step(&shared, inner, now, dt);
+            step(&shared, inner, now);
             let paused = inner.paused_until.is_some_and(|t| now < t);
             if now >= next_publish {
                 let p = Duration::from_secs_f64(1.0 / f64::from(inner.publish_rate_hz.max(1)));
@@ -518,8 +538,11 @@ fn next_datagram(inner: &mut Inner, body: Body) -> Datagram {
     }
 }
 
-/// One physics step: command timeout, then the target for the current mode and state.
-fn step(shared: &Shared, inner: &mut Inner, now: Instant, dt: f64) {
+/// One physics step up to `now`: command timeout, then the target for the current mode and
+/// state.
+fn step(shared: &Shared, inner: &mut Inner, now: Instant) {
+    let dt = now.saturating_duration_since(inner.last_step).as_secs_f64();
+    inner.last_step = inner.last_step.max(now);
     let q = inner.physics.measure().position;
     let timed_out = inner
         .last_command_at
@@ -533,6 +556,7 @@ fn step(shared: &Shared, inner: &mut Inner, now: Instant, dt: f64) {
         // Intera: leave velocity/torque mode, hold the current angles in position mode.
         inner.mode = ActiveMode::Hold(q);
         inner.last_command_at = None;
+        inner.last_timeout_mono_ns = Some(crate::netft::sim::mono_ns());
         bump(&shared.counters.timeouts);
     }
     let target = if !inner.machine.status().can_move() {
