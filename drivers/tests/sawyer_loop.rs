@@ -409,3 +409,45 @@ async fn publish_rate_default_and_settable() {
     // All but the ones in flight arrived.
     assert!(emu.stats().joint_states - stats.joint_states <= 2);
 }
+
+#[tokio::test]
+async fn position_mode_respects_the_speed_ratio() {
+    let (emu, client) = enabled_pair(SawyerEmulatorConfig {
+        command_timeout_s: 1.0,
+        ..SawyerEmulatorConfig::default()
+    })
+    .await;
+    client.set_speed_ratio(0.3).await.unwrap();
+    let mut target = NEUTRAL_POSE;
+    target[0] += 0.3;
+    let mut rx = client.joint_states();
+    let mut peak: f64 = 0.0;
+    let until = Instant::now() + Duration::from_millis(1200);
+    let mut next = Instant::now();
+    while Instant::now() < until {
+        if Instant::now() >= next {
+            client.send_position(target).await.unwrap();
+            next += Duration::from_millis(100);
+        }
+        if let Ok(Ok(())) = tokio::time::timeout_at(next, rx.changed()).await
+            && let Some(s) = *rx.borrow_and_update()
+        {
+            peak = peak.max(s.velocity[0].abs());
+        }
+    }
+    // Speed bounded by 0.3 × 1.74 rad/s; 0.3 rad reached in about 0.6 s plus the final approach.
+    assert!(peak <= 0.3 * VELOCITY_LIMIT_RAD_S[0] + 1e-9, "{peak}");
+    assert!(peak > 0.25 * VELOCITY_LIMIT_RAD_S[0], "{peak}");
+    let m = emu.measure();
+    assert!(
+        (m.position[0] - target[0]).abs() < 2e-3,
+        "{}",
+        m.position[0]
+    );
+    assert!(m.position[1..] == target[1..], "other joints held");
+    assert_eq!(
+        emu.stats().timeouts,
+        0,
+        "position mode is not subject to the timeout"
+    );
+}
