@@ -451,3 +451,37 @@ async fn position_mode_respects_the_speed_ratio() {
         "position mode is not subject to the timeout"
     );
 }
+
+#[tokio::test]
+async fn robot_restart_is_seen_and_states_continue() {
+    let (emu, client) = pair(SawyerEmulatorConfig {
+        publish_rate_hz: 800,
+        ..SawyerEmulatorConfig::default()
+    })
+    .await;
+    let addr = emu.addr();
+    sleep(Duration::from_millis(200)).await;
+    let before = client.stats().joint_states;
+    let old_sequence = client.latest().unwrap().sequence;
+    assert!(before > 3);
+    drop(emu);
+    sleep(Duration::from_millis(30)).await; // let the aborted tasks release the socket
+    // The same robot address comes back with its sequence numbers starting over.
+    let emu = SawyerEmulator::start(SawyerEmulatorConfig {
+        bind: addr,
+        ..SawyerEmulatorConfig::default()
+    })
+    .await
+    .unwrap();
+    client.set_publish_rate(100).await.unwrap(); // any request tells it where to publish
+    sleep(Duration::from_millis(150)).await;
+    let stats = client.stats();
+    assert_eq!(stats.robot_restarts, 1, "{stats:?}");
+    assert!(stats.joint_states > before + 5, "{stats:?}");
+    let latest = client.latest().unwrap().sequence;
+    assert!(
+        latest < old_sequence,
+        "new numbering: {latest} vs {old_sequence}"
+    );
+    assert!(latest <= emu.stats().joint_states + emu.stats().robot_states);
+}

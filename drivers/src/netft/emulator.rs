@@ -429,6 +429,8 @@ async fn rdt_service(socket: Arc<UdpSocket>, shared: Arc<Shared>) {
     let mut stream: Option<StreamTask> = None;
     loop {
         let Ok((n, from)) = socket.recv_from(&mut buf).await else {
+            // Transient socket error: do not spin on it.
+            tokio::time::sleep(std::time::Duration::from_millis(1)).await;
             continue;
         };
         let request = match RdtRequest::decode(buf.get(..n).unwrap_or_default()) {
@@ -637,6 +639,8 @@ async fn send_with_faults(
 async fn tcp_service(listener: TcpListener, shared: Arc<Shared>) {
     loop {
         let Ok((stream, _)) = listener.accept().await else {
+            // E.g. out of file descriptors: back off instead of spinning.
+            tokio::time::sleep(std::time::Duration::from_millis(10)).await;
             continue;
         };
         tokio::spawn(tcp_connection(stream, Arc::clone(&shared)));

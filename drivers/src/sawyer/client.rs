@@ -126,6 +126,8 @@ pub struct SawyerClientStats {
     pub requests_sent: u64,
     /// Times the JointState went stale.
     pub stale: u64,
+    /// Times the robot's sequence started over (robot or relay restarted).
+    pub robot_restarts: u64,
 }
 
 #[derive(Debug, Default)]
@@ -140,6 +142,7 @@ struct Counters {
     commands_sent: AtomicU64,
     requests_sent: AtomicU64,
     stale: AtomicU64,
+    robot_restarts: AtomicU64,
 }
 
 fn bump(c: &AtomicU64, n: u64) {
@@ -189,7 +192,7 @@ impl SawyerClient {
             joint_tx,
             status_tx,
             events_tx,
-            last_sequence: None,
+            gate: SequenceGate::default(),
             stale: false,
             have_state: false,
         };
@@ -382,6 +385,7 @@ impl SawyerClient {
             commands_sent: g(&c.commands_sent),
             requests_sent: g(&c.requests_sent),
             stale: g(&c.stale),
+            robot_restarts: g(&c.robot_restarts),
         }
     }
 }
@@ -400,7 +404,7 @@ struct Receiver {
     joint_tx: watch::Sender<Option<JointSample>>,
     status_tx: watch::Sender<Option<RobotStatus>>,
     events_tx: mpsc::UnboundedSender<SawyerEvent>,
-    last_sequence: Option<u64>,
+    gate: SequenceGate,
     stale: bool,
     have_state: bool,
 }
@@ -442,14 +446,14 @@ impl Receiver {
 
     /// Returns true for an accepted JointState.
     fn accept(&mut self, d: Datagram) -> bool {
-        if let Some(last) = self.last_sequence {
-            if d.sequence <= last {
+        match self.gate.observe(d.sequence) {
+            Gate::Accept { lost } => bump(&self.counters.lost, lost),
+            Gate::Restarted => bump(&self.counters.robot_restarts, 1),
+            Gate::Old => {
                 bump(&self.counters.duplicates_or_reordered, 1);
                 return false;
             }
-            bump(&self.counters.lost, d.sequence - last - 1);
         }
-        self.last_sequence = Some(d.sequence);
         let sent_mono_ns = d.sent.map_or(0, |t| t.monotonic_ns);
         match d.body {
             Some(Body::JointState(js)) => {
@@ -498,6 +502,54 @@ impl Receiver {
     }
 }
 
+/// What [`SequenceGate::observe`] makes of a datagram's sequence number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Gate {
+    /// Newer than the last: use it; `lost` datagrams are missing before it.
+    Accept {
+        /// Datagrams missing in between.
+        lost: u64,
+    },
+    /// The sender started over (sequence 1, or old sequences persisting): use it, new baseline.
+    Restarted,
+    /// A repeat or an older datagram: drop it.
+    Old,
+}
+
+/// Gap, duplicate and restart detection over the robot's per-datagram sequence numbers.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SequenceGate {
+    last: Option<u64>,
+    backwards_in_a_row: u32,
+}
+
+impl SequenceGate {
+    /// Old datagrams in a row after which the sender is taken to have restarted.
+    pub const RESTART_AFTER: u32 = 3;
+
+    /// Classifies the next sequence number.
+    pub fn observe(&mut self, sequence: u64) -> Gate {
+        let Some(last) = self.last else {
+            self.last = Some(sequence);
+            return Gate::Accept { lost: 0 };
+        };
+        if sequence > last {
+            self.last = Some(sequence);
+            self.backwards_in_a_row = 0;
+            return Gate::Accept {
+                lost: sequence - last - 1,
+            };
+        }
+        self.backwards_in_a_row += 1;
+        if sequence == 1 || self.backwards_in_a_row >= Self::RESTART_AFTER {
+            self.last = Some(sequence);
+            self.backwards_in_a_row = 0;
+            return Gate::Restarted;
+        }
+        Gate::Old
+    }
+}
+
 /// The events between two robot states.
 pub fn transitions(old: Option<RobotStatus>, new: RobotStatus) -> Vec<SawyerEvent> {
     let Some(old) = old else {
@@ -532,4 +584,69 @@ pub fn transitions(old: Option<RobotStatus>, new: RobotStatus) -> Vec<SawyerEven
         out.push(SawyerEvent::ErrorCleared);
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gate_counts_gaps_drops_old_and_sees_restarts() {
+        let mut g = SequenceGate::default();
+        assert_eq!(g.observe(10), Gate::Accept { lost: 0 });
+        assert_eq!(g.observe(11), Gate::Accept { lost: 0 });
+        assert_eq!(g.observe(14), Gate::Accept { lost: 2 });
+        assert_eq!(g.observe(14), Gate::Old, "duplicate");
+        assert_eq!(g.observe(12), Gate::Old, "late");
+        assert_eq!(g.observe(15), Gate::Accept { lost: 0 });
+        // The robot restarts: sequence 1 is a new baseline at once.
+        assert_eq!(g.observe(1), Gate::Restarted);
+        assert_eq!(g.observe(2), Gate::Accept { lost: 0 });
+        // A restart whose first datagrams were lost: three old ones in a row.
+        g.observe(100);
+        assert_eq!(g.observe(5), Gate::Old);
+        assert_eq!(g.observe(6), Gate::Old);
+        assert_eq!(g.observe(7), Gate::Restarted);
+        assert_eq!(g.observe(8), Gate::Accept { lost: 0 });
+    }
+
+    #[test]
+    fn transitions_name_each_change() {
+        let base = RobotStatus {
+            enabled: true,
+            ..RobotStatus::default()
+        };
+        assert_eq!(transitions(None, base), vec![SawyerEvent::Connected(base)]);
+        let stopped = RobotStatus {
+            enabled: false,
+            stopped: true,
+            error: true,
+            estop_button: Button::Unknown,
+            estop_source: Source::Fault,
+            ..base
+        };
+        assert_eq!(
+            transitions(Some(base), stopped),
+            vec![
+                SawyerEvent::Stopped {
+                    button: Button::Unknown,
+                    source: Source::Fault
+                },
+                SawyerEvent::EstopButton(Button::Unknown),
+                SawyerEvent::ErrorRaised {
+                    source: Source::Fault
+                },
+                SawyerEvent::Disabled,
+            ]
+        );
+        assert_eq!(
+            transitions(Some(stopped), RobotStatus::default()),
+            vec![
+                SawyerEvent::EstopButton(Button::Unpressed),
+                SawyerEvent::StopCleared,
+                SawyerEvent::ErrorCleared
+            ]
+        );
+        assert!(transitions(Some(base), base).is_empty());
+    }
 }

@@ -346,6 +346,8 @@ async fn receive_loop(socket: Arc<UdpSocket>, shared: Arc<Shared>) {
     let mut buf = vec![0u8; sawyer::MAX_DATAGRAM_LEN + 1];
     loop {
         let Ok((n, from)) = socket.recv_from(&mut buf).await else {
+            // Transient socket error: do not spin on it.
+            tokio::time::sleep(std::time::Duration::from_millis(1)).await;
             continue;
         };
         let datagram = match sawyer::decode_datagram(buf.get(..n).unwrap_or_default()) {
