@@ -5,6 +5,7 @@
 //! No clocks, no I/O, nalgebra fixed-size types only.
 
 pub mod dc_motor;
+pub mod model;
 pub mod one_side_smc;
 pub mod pinv;
 pub mod task_priority;
