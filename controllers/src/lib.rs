@@ -9,3 +9,4 @@ pub mod model;
 pub mod one_side_smc;
 pub mod pinv;
 pub mod task_priority;
+pub mod transport;
