@@ -303,8 +303,18 @@ impl Case {
     pub fn setup(self) -> Simulation {
         let fixed = AsgParams::default();
         let (law, reference, u_plus, asg) = match self {
-            Case::FsgHigh => (ControlLaw::OneSide, SpeedReference::section_6_1(), 200.0, fixed),
-            Case::FsgLow => (ControlLaw::OneSide, SpeedReference::section_6_1(), 45.0, fixed),
+            Case::FsgHigh => (
+                ControlLaw::OneSide,
+                SpeedReference::section_6_1(),
+                200.0,
+                fixed,
+            ),
+            Case::FsgLow => (
+                ControlLaw::OneSide,
+                SpeedReference::section_6_1(),
+                45.0,
+                fixed,
+            ),
             Case::Asg => (
                 ControlLaw::OneSide,
                 SpeedReference::section_6_1(),
@@ -320,7 +330,12 @@ impl Case {
                 250.0,
                 fixed,
             ),
-            Case::OneSide => (ControlLaw::OneSide, SpeedReference::section_6_3(), 250.0, fixed),
+            Case::OneSide => (
+                ControlLaw::OneSide,
+                SpeedReference::section_6_3(),
+                250.0,
+                fixed,
+            ),
         };
         Simulation {
             motor: MotorParams::default(),

@@ -137,7 +137,11 @@ impl AdaptiveGain {
             let window = self.params.relax_steps.max(1);
             let f = if prev > 0.0 && phi > 0.0 {
                 // The run includes φ(k−1); with φ(k) it is run + 1 samples long.
-                if self.violated_run + 1 > window { 1.0 } else { 0.0 }
+                if self.violated_run + 1 > window {
+                    1.0
+                } else {
+                    0.0
+                }
             } else {
                 f_asg(phi, prev)
             };

@@ -99,7 +99,9 @@ pub fn singular_values<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>) -
 
 /// One-sided Jacobi: rotates pairs of columns of `b` (`M x N`, `M >= N` for efficiency) until
 /// they are mutually orthogonal, and returns the accumulated orthogonal `V` with `b_out = b_in V`.
-fn jacobi_columns<const M: usize, const N: usize>(b: &mut SMatrix<f64, M, N>) -> SMatrix<f64, N, N> {
+fn jacobi_columns<const M: usize, const N: usize>(
+    b: &mut SMatrix<f64, M, N>,
+) -> SMatrix<f64, N, N> {
     let mut v = SMatrix::<f64, N, N>::identity();
     for _ in 0..MAX_SWEEPS {
         let mut rotated = false;

@@ -55,7 +55,11 @@ fn one_side_smc_keeps_a_drifting_integrator_in_the_allowed_region() {
             &SVector::<f64, 1>::new(1.0),
             u_plus,
         );
-        let u = if a[(0, 0)] != 0.0 { b[0] / a[(0, 0)] } else { 0.0 };
+        let u = if a[(0, 0)] != 0.0 {
+            b[0] / a[(0, 0)]
+        } else {
+            0.0
+        };
         if u != 0.0 {
             active += 1;
         }
@@ -63,7 +67,10 @@ fn one_side_smc_keeps_a_drifting_integrator_in_the_allowed_region() {
         max_x = max_x.max(x);
     }
     assert!(max_x <= 1.0 + ts * u_plus + 1e-12, "max x = {max_x}");
-    assert!(active > 1000 && active < 5000, "acts only part of the time: {active}");
+    assert!(
+        active > 1000 && active < 5000,
+        "acts only part of the time: {active}"
+    );
 }
 
 #[test]

@@ -30,10 +30,24 @@ fn assert_moore_penrose<const R: usize, const C: usize>(
     let xa = x * a;
     let scale_a = a.norm().max(1.0);
     let scale_x = x.norm().max(1.0);
-    assert!((axa - a).norm() <= tol * scale_a, "A X A != A: {}", (axa - a).norm());
-    assert!((xax - x).norm() <= tol * scale_x, "X A X != X: {}", (xax - x).norm());
-    assert!((ax - ax.transpose()).norm() <= tol * scale_a * scale_x, "A X not symmetric");
-    assert!((xa - xa.transpose()).norm() <= tol * scale_a * scale_x, "X A not symmetric");
+    assert!(
+        (axa - a).norm() <= tol * scale_a,
+        "A X A != A: {}",
+        (axa - a).norm()
+    );
+    assert!(
+        (xax - x).norm() <= tol * scale_x,
+        "X A X != X: {}",
+        (xax - x).norm()
+    );
+    assert!(
+        (ax - ax.transpose()).norm() <= tol * scale_a * scale_x,
+        "A X not symmetric"
+    );
+    assert!(
+        (xa - xa.transpose()).norm() <= tol * scale_a * scale_x,
+        "X A not symmetric"
+    );
 }
 
 #[test]
@@ -66,10 +80,18 @@ fn singular_values_match_nalgebra_svd() {
     for _ in 0..20 {
         let a: SMatrix<f64, 6, 7> = g.matrix();
         let ours = singular_values(&a);
-        let mut theirs: Vec<f64> = a.svd(false, false).singular_values.iter().copied().collect();
+        let mut theirs: Vec<f64> = a
+            .svd(false, false)
+            .singular_values
+            .iter()
+            .copied()
+            .collect();
         theirs.sort_by(|x, y| y.total_cmp(x));
         for k in 0..6 {
-            assert!((ours[k] - theirs[k]).abs() < 1e-12, "{ours:?} vs {theirs:?}");
+            assert!(
+                (ours[k] - theirs[k]).abs() < 1e-12,
+                "{ours:?} vs {theirs:?}"
+            );
         }
         assert_eq!(ours[6], 0.0, "padding beyond min(R, C)");
     }
@@ -127,14 +149,20 @@ fn near_singular_values_below_tolerance_are_zeroed_without_blow_up() {
     let res = pinv_with_rank(&a, 1e-6);
     assert_eq!(res.rank, 2);
     let sv = singular_values(&res.matrix);
-    assert!((sv[0] - 2.0).abs() < 1e-9 && (sv[1] - 1.0).abs() < 1e-9 && sv[2] < 1e-9, "{sv:?}");
+    assert!(
+        (sv[0] - 2.0).abs() < 1e-9 && (sv[1] - 1.0).abs() < 1e-9 && sv[2] < 1e-9,
+        "{sv:?}"
+    );
     let mut s2 = s;
     s2[(2, 2)] = 0.0;
     let truncated = u * s2 * v.transpose();
     assert_moore_penrose(&truncated, &res.matrix, 1e-9);
     // A bounded right-hand side gives a bounded solution.
     let b = SVector::<f64, 3>::new(1.0, 1.0, 1.0);
-    assert!((res.matrix * b).norm() <= 2.0 * b.norm() + 1e-9, "‖A†‖₂ ‖b‖ bound");
+    assert!(
+        (res.matrix * b).norm() <= 2.0 * b.norm() + 1e-9,
+        "‖A†‖₂ ‖b‖ bound"
+    );
 }
 
 #[test]
@@ -143,7 +171,11 @@ fn deterministic_bit_for_bit() {
     let a: SMatrix<f64, 6, 7> = g.matrix();
     let x1 = pinv(&a, 1e-6);
     let x2 = pinv(&a, 1e-6);
-    assert!(x1.iter().zip(x2.iter()).all(|(p, q)| p.to_bits() == q.to_bits()));
+    assert!(
+        x1.iter()
+            .zip(x2.iter())
+            .all(|(p, q)| p.to_bits() == q.to_bits())
+    );
 }
 
 #[test]

@@ -26,18 +26,27 @@ fn first_level_is_exact_and_second_uses_only_the_null_space() {
     let mut tp = TaskPriority::<7>::new(1e-9);
     let l1 = tp.add_level(&a1(), &b1);
     assert_eq!(l1.rank, 2);
-    assert!((a1() * tp.solution() - b1).norm() < 1e-12, "level 1 solved exactly");
+    assert!(
+        (a1() * tp.solution() - b1).norm() < 1e-12,
+        "level 1 solved exactly"
+    );
     let l2 = tp.add_level(&a2(), &b2);
     assert_eq!(l2.rank, 3, "2 + 3 rows on 7 joints: all feasible");
     // Level 2 does not disturb level 1: its contribution is in the null space of A1.
     assert!((a1() * l2.contribution).norm() < 1e-12);
     assert!((a1() * tp.solution() - b1).norm() < 1e-12);
-    assert!((a2() * tp.solution() - b2).norm() < 1e-10, "level 2 also exact here");
+    assert!(
+        (a2() * tp.solution() - b2).norm() < 1e-10,
+        "level 2 also exact here"
+    );
     // N_2 is a projector orthogonal to both row spaces.
     let n = *tp.null_space();
     assert!((n * n - n).norm() < 1e-10);
     assert!((a1() * n).norm() < 1e-12 && (a2() * n).norm() < 1e-10);
-    assert!((n.trace() - 2.0).abs() < 1e-10, "7 - 2 - 3 = 2 free directions");
+    assert!(
+        (n.trace() - 2.0).abs() < 1e-10,
+        "7 - 2 - 3 = 2 free directions"
+    );
 }
 
 #[test]
@@ -65,12 +74,18 @@ fn inactive_constraint_rows_take_no_degree_of_freedom() {
     let mut tp = TaskPriority::<7>::new(1e-9);
     let l1 = tp.add_level(&a, &b);
     assert_eq!(l1.rank, 1);
-    assert!((tp.null_space().trace() - 6.0).abs() < 1e-10, "only one DOF used");
+    assert!(
+        (tp.null_space().trace() - 6.0).abs() < 1e-10,
+        "only one DOF used"
+    );
     // The lower level gets exactly what it asks for in the direction of the inactive row.
     let a_low = lg.fixed_rows::<1>(1).into_owned();
     tp.add_level(&a_low, &SVector::<f64, 1>::new(0.4));
     assert!(((a_low * tp.solution())[0] - 0.4).abs() < 1e-12);
-    assert!(((lg.row(0) * tp.solution())[0] + 0.2).abs() < 1e-12, "active row: −W u⁺");
+    assert!(
+        ((lg.row(0) * tp.solution())[0] + 0.2).abs() < 1e-12,
+        "active row: −W u⁺"
+    );
 }
 
 #[test]
