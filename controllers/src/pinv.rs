@@ -97,26 +97,47 @@ pub fn singular_values<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>) -
     out
 }
 
+#[cfg(test)]
+thread_local! {
+    static SWEEPS: core::cell::Cell<usize> = const { core::cell::Cell::new(0) };
+}
+
 /// One-sided Jacobi: rotates pairs of columns of `b` (`M x N`, `M >= N` for efficiency) until
 /// they are mutually orthogonal, and returns the accumulated orthogonal `V` with `b_out = b_in V`.
 fn jacobi_columns<const M: usize, const N: usize>(
     b: &mut SMatrix<f64, M, N>,
 ) -> SMatrix<f64, N, N> {
     let mut v = SMatrix::<f64, N, N>::identity();
-    for _ in 0..MAX_SWEEPS {
+    // Squared column norms, kept up to date through the rotations.
+    let mut norms = [0.0; N];
+    for (j, n) in norms.iter_mut().enumerate() {
+        *n = b.column(j).norm_squared();
+    }
+    // All-zero matrix (e.g. every constraint of a level inactive): nothing to do.
+    if norms.iter().all(|&n| n == 0.0) {
+        return v;
+    }
+    // Orthogonality threshold: |b_p·b_q| ≤ M ε ‖b_p‖ ‖b_q‖ (rounding of an M-term dot product).
+    let threshold = M as f64 * f64::EPSILON;
+    let bs = b.as_mut_slice();
+    let vs = v.as_mut_slice();
+    for _sweep in 0..MAX_SWEEPS {
         let mut rotated = false;
         for p in 0..N {
             for q in (p + 1)..N {
-                let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
-                for i in 0..M {
-                    let bp = b[(i, p)];
-                    let bq = b[(i, q)];
-                    alpha += bp * bp;
-                    beta += bq * bq;
-                    gamma += bp * bq;
+                let (alpha, beta) = (norms[p], norms[q]);
+                if alpha == 0.0 || beta == 0.0 {
+                    continue;
                 }
-                // Converged pair: the columns are orthogonal to working precision.
-                if !(gamma.abs() > f64::EPSILON * (alpha * beta).sqrt()) || gamma == 0.0 {
+                let (head, tail) = bs.split_at_mut(q * M);
+                let cp = &mut head[p * M..(p + 1) * M];
+                let cq = &mut tail[..M];
+                let mut gamma = 0.0;
+                for (x, y) in cp.iter().zip(cq.iter()) {
+                    gamma += x * y;
+                }
+                // Converged pair: the columns are orthogonal to working precision (NaN skips).
+                if !(gamma.abs() > threshold * (alpha * beta).sqrt()) {
                     continue;
                 }
                 rotated = true;
@@ -124,23 +145,48 @@ fn jacobi_columns<const M: usize, const N: usize>(
                 let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
                 let c = 1.0 / (1.0 + t * t).sqrt();
                 let s = c * t;
-                for i in 0..M {
-                    let bp = b[(i, p)];
-                    let bq = b[(i, q)];
-                    b[(i, p)] = c * bp - s * bq;
-                    b[(i, q)] = s * bp + c * bq;
+                for (x, y) in cp.iter_mut().zip(cq.iter_mut()) {
+                    let (bp, bq) = (*x, *y);
+                    *x = c * bp - s * bq;
+                    *y = s * bp + c * bq;
                 }
-                for i in 0..N {
-                    let vp = v[(i, p)];
-                    let vq = v[(i, q)];
-                    v[(i, p)] = c * vp - s * vq;
-                    v[(i, q)] = s * vp + c * vq;
+                norms[p] = cp.iter().map(|x| x * x).sum();
+                norms[q] = cq.iter().map(|x| x * x).sum();
+                let (vhead, vtail) = vs.split_at_mut(q * N);
+                let vp = &mut vhead[p * N..(p + 1) * N];
+                let vq = &mut vtail[..N];
+                for (x, y) in vp.iter_mut().zip(vq.iter_mut()) {
+                    let (a, bb) = (*x, *y);
+                    *x = c * a - s * bb;
+                    *y = s * a + c * bb;
                 }
             }
         }
+        #[cfg(test)]
+        SWEEPS.with(|c| c.set(_sweep + 1));
         if !rotated {
             break;
         }
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jacobi_converges_in_a_few_sweeps() {
+        let m = SMatrix::<f64, 7, 7>::from_fn(|i, j| ((i * 7 + j) as f64 * 0.37).sin());
+        let mut b = m;
+        let _ = jacobi_columns(&mut b);
+        let sweeps = SWEEPS.with(|c| c.get());
+        println!("{sweeps} sweeps");
+        assert!(sweeps <= 12, "{sweeps} sweeps");
+        let mut b = m.fixed_rows::<6>(0).transpose();
+        let _ = jacobi_columns(&mut b);
+        let sweeps = SWEEPS.with(|c| c.get());
+        println!("{sweeps} sweeps");
+        assert!(sweeps <= 12, "{sweeps} sweeps");
+    }
 }

@@ -87,6 +87,17 @@ impl<const N: usize> TaskPriority<N> {
         }
     }
 
+    /// Adds a lowest-priority level with `A = I` (paper B line 23, eq. 43): eq. (6) with
+    /// `(I N_{i-1})† = N_{i-1}`, which is exact because `N_{i-1}` is an orthogonal projector
+    /// (symmetric, idempotent: singular values 1 or 0). Saves the `N x N` SVD.
+    pub fn add_last_level_identity(&mut self, b: &SVector<f64, N>) -> LevelResult<N> {
+        let contribution = self.null_space * (b - self.solution);
+        self.solution += contribution;
+        // rank of a projector = its trace (rounded; entries are 1 or 0 up to rounding)
+        let rank = self.null_space.trace().round().max(0.0) as usize;
+        LevelResult { contribution, rank }
+    }
+
     /// `q̈_{c,i}`: the hierarchical solution of the levels added so far.
     pub fn solution(&self) -> &SVector<f64, N> {
         &self.solution

@@ -495,7 +495,7 @@ impl<K: ArmKinematics> TransportController<K> {
         let b3 = SVector::<f64, 6>::from_fn(|i, _| -p.k3v * p_dot[i] - sign(p_dot[i]) * p.u3_plus);
 
         // Lines 15–16: A₄ = I, b₄ = −K₄v q̇ + K₄p (q₀ − q), eq. (43).
-        let a4 = SMatrix::<f64, 7, 7>::identity();
+        // (A₄ = I is used implicitly by `add_last_level_identity` below.)
         let b4 = -dq * p.k4v + (Joints::from(p.q0) - q) * p.k4p;
 
         // Lines 17–23: q̈_{c,i} and N_i, eqs. (6)–(7), i = 1..4 (q̈_{c,0} = 0, N₀ = I).
@@ -503,7 +503,8 @@ impl<K: ArmKinematics> TransportController<K> {
         let l1 = tp.add_level(&a1, &b1); // lines 17–18
         let l2 = tp.add_level(&a2, &b2); // lines 19–20
         let l3 = tp.add_level(&a3, &b3); // lines 21–22
-        let l4 = tp.add_last_level(&a4, &b4); // line 23
+        // Line 23 with A₄ = I: (A₄N₃)† = N₃† = N₃ exactly (N₃ is an orthogonal projector).
+        let l4 = tp.add_last_level_identity(&b4); // line 23
         let ddq = *tp.solution();
 
         // Line 24: q̇_c = q̇_{c,prev} + T_s q̈_{c,4} (the first step starts from the measured q̇).

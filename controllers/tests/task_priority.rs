@@ -102,3 +102,18 @@ fn last_level_with_identity_fills_the_remaining_null_space() {
     assert!((l4.contribution - n1 * (b4 - before)).norm() < 1e-12);
     assert!((a1() * tp.solution() - b1).norm() < 1e-12);
 }
+
+#[test]
+fn identity_last_level_shortcut_equals_the_svd_path() {
+    // Three levels stacked, then A4 = I both ways: (I N3)† = N3 for a projector.
+    let mut a = TaskPriority::<7>::new(1e-9);
+    a.add_level(&a1(), &SVector::<f64, 2>::new(0.3, -0.2));
+    a.add_level(&a2(), &SVector::<f64, 3>::new(1.0, 0.5, -0.7));
+    let mut b = a;
+    let b4 = SVector::<f64, 7>::from_fn(|i, _| (i as f64).sin());
+    let la = a.add_last_level(&SMatrix::<f64, 7, 7>::identity(), &b4);
+    let lb = b.add_last_level_identity(&b4);
+    assert_eq!(la.rank, 2);
+    assert_eq!(lb.rank, 2);
+    assert!((la.contribution - lb.contribution).norm() < 1e-12);
+}
