@@ -35,6 +35,11 @@ enum Command {
         #[arg(long, value_parser = parse_u32)]
         can_id: Option<u32>,
     },
+    /// Offline simulations of the papers' studies (paper B §6 DC motor).
+    Sim {
+        #[command(subcommand)]
+        command: bridge::sim_cmd::SimCommand,
+    },
 }
 
 fn parse_u32(s: &str) -> Result<u32, String> {
@@ -88,6 +93,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 },
             )?;
             println!("{}", serde_json::to_string_pretty(&value)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Sim { command } => {
+            bridge::sim_cmd::run(&command)?;
             Ok(ExitCode::SUCCESS)
         }
     }
