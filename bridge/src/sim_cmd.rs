@@ -101,7 +101,8 @@ pub fn dc_motor(args: &DcMotorArgs) -> anyhow::Result<DcMotorReport> {
 }
 
 /// CSV header of the time series.
-pub const CSV_HEADER: &str = "t_s,omega_ref_deg_s,omega_deg_s,current_a,e_deg_s,sigma_deg_s,phi_deg_s,active,u_v,u_plus_v";
+pub const CSV_HEADER: &str =
+    "t_s,omega_ref_deg_s,omega_deg_s,current_a,e_deg_s,sigma_deg_s,phi_deg_s,active,u_v,u_plus_v";
 
 fn write_csv(path: &Path, samples: &[Sample]) -> anyhow::Result<()> {
     let mut w = BufWriter::new(File::create(path)?);

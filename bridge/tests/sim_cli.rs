@@ -13,13 +13,25 @@ fn dc_motor_asg_prints_metrics_and_writes_csv_and_png() {
     let csv = dir.join("asg.csv");
     let png = dir.join("asg.png");
     let out = bridge()
-        .args(["sim", "dc-motor", "--case", "asg", "--seconds", "3", "--csv"])
+        .args([
+            "sim",
+            "dc-motor",
+            "--case",
+            "asg",
+            "--seconds",
+            "3",
+            "--csv",
+        ])
         .arg(&csv)
         .arg("--png")
         .arg(&png)
         .output()
         .unwrap();
-    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stdout = String::from_utf8(out.stdout).unwrap();
     let lines: Vec<&str> = stdout.lines().collect();
     assert_eq!(lines.len(), 1, "exactly one JSON line: {stdout}");
@@ -48,13 +60,20 @@ fn dc_motor_asg_prints_metrics_and_writes_csv_and_png() {
     assert_eq!(rows.count(), 3001);
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
-    assert!(bytes.len() > 10_000, "non-trivial PNG: {} bytes", bytes.len());
+    assert!(
+        bytes.len() > 10_000,
+        "non-trivial PNG: {} bytes",
+        bytes.len()
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn dc_motor_rejects_an_unknown_case_and_bad_seconds() {
-    let out = bridge().args(["sim", "dc-motor", "--case", "nope"]).output().unwrap();
+    let out = bridge()
+        .args(["sim", "dc-motor", "--case", "nope"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("fsg-high"));
     let out = bridge()

@@ -137,7 +137,11 @@ fn jacobi_columns<const M: usize, const N: usize>(
                     gamma += x * y;
                 }
                 // Converged pair: the columns are orthogonal to working precision (NaN skips).
-                if !(gamma.abs() > threshold * (alpha * beta).sqrt()) {
+                let converged = gamma
+                    .abs()
+                    .partial_cmp(&(threshold * (alpha * beta).sqrt()))
+                    != Some(core::cmp::Ordering::Greater);
+                if converged {
                     continue;
                 }
                 rotated = true;

@@ -63,7 +63,7 @@ impl<const N: usize> TaskPriority<N> {
         let contribution = p.matrix * (b - a * self.solution); // eq. (6)
         self.solution += contribution;
         // eq. (7): N_i = N_{i-1} (I − (A_i N_{i-1})† (A_i N_{i-1}))
-        self.null_space = self.null_space * (SMatrix::<f64, N, N>::identity() - p.matrix * an);
+        self.null_space *= SMatrix::<f64, N, N>::identity() - p.matrix * an;
         LevelResult {
             contribution,
             rank: p.rank,

@@ -471,10 +471,7 @@ impl<K: ArmKinematics> TransportController<K> {
 
         // Lines 9–10: A₁ = v2m(pos(φ₁)) K₁ H₁ J, b₁ = −W₁ pos(φ₁) u₁⁺, eqs. (28)–(30);
         // H₁ picks the roll/pitch/yaw-rate rows of J with sign(angle − ref), eq. (29).
-        let mut k1_h1_j = SMatrix::<f64, 3, 7>::zeros();
-        for i in 0..3 {
-            k1_h1_j.set_row(i, &(j.row(3 + i) * (p.k1[i] * sign(err1[i]))));
-        }
+        let k1_h1_j = SMatrix::<f64, 3, 7>::from_fn(|i, c| p.k1[i] * sign(err1[i]) * j[(3 + i, c)]);
         let (a1, b1) = one_side_equality(&k1_h1_j, &gate1, &w1, p.u1_plus);
 
         // Lines 11–12: A₂ = v2m(pos(φ₂)) K₂ H₂ J_n, b₂ = −W̄₂ pos(φ₂) u₂⁺, eqs. (38)–(40);
