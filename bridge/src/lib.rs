@@ -4,3 +4,4 @@ pub mod capture;
 pub mod decode;
 pub mod model_cmd;
 pub mod rt;
+pub mod sim_cmd;

@@ -37,6 +37,11 @@ enum Command {
     },
     /// Evaluate a robot model at one joint configuration (poses, Jacobians, M, g).
     Model(bridge::model_cmd::ModelArgs),
+    /// Offline simulations of the papers' studies (paper B §6 DC motor).
+    Sim {
+        #[command(subcommand)]
+        command: bridge::sim_cmd::SimCommand,
+    },
 }
 
 fn parse_u32(s: &str) -> Result<u32, String> {
@@ -94,6 +99,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Model(args) => {
             println!("{}", bridge::model_cmd::run(&args)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Sim { command } => {
+            bridge::sim_cmd::run(&command)?;
             Ok(ExitCode::SUCCESS)
         }
     }

@@ -7,4 +7,9 @@
 pub mod aism;
 pub mod dnn;
 pub mod handover;
+pub mod dc_motor;
 pub mod model;
+pub mod one_side_smc;
+pub mod pinv;
+pub mod task_priority;
+pub mod transport;
