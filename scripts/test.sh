@@ -1,14 +1,49 @@
 #!/usr/bin/env bash
-# The project's whole test pass: formatting, lints, and every test of every crate.
-# Run from anywhere: `bash scripts/test.sh`. Installs nothing it does not need.
+# The project's whole test pass (what CI runs): formatting, lints, every test of every crate,
+# the interop tests against real third-party peers (installed into venvs by their own scripts),
+# and the SocketCAN tests inside a qemu VM (this kernel has no SocketCAN).
+#
+#   bash scripts/test.sh
+#
+# Needs root on a fresh machine (apt-get for the VM packages, network namespaces for the peers).
+# HRC_SKIP_INTEROP=1 skips the third-party peers and HRC_SKIP_VM=1 the VM tests; each says so
+# loudly and is reported as skipped, never as passed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+root=$PWD
+mkdir -p target
+summary=()
 
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 
 echo "== cargo clippy (all targets, -D warnings)"
 cargo clippy --workspace --all-targets --quiet -- -D warnings
+cargo clippy -p drivers --features vcan-tests --tests --quiet -- -D warnings
 
-echo "== cargo test"
+if [ "${HRC_SKIP_INTEROP:-0}" != 1 ]; then
+  echo "== third-party peers (PyPI venvs)"
+  bash scripts/peers/netft/setup.sh
+  bash scripts/peers/can/setup.sh
+else
+  echo "!! HRC_SKIP_INTEROP=1: third-party peer tests are SKIPPED"
+  summary+=("interop: skipped (HRC_SKIP_INTEROP=1)")
+fi
+
+echo "== cargo test (workspace)"
 cargo test --workspace --no-fail-fast 2>&1 | tee target/test-output.txt
+
+if [ "${HRC_SKIP_VM:-0}" != 1 ]; then
+  echo "== SocketCAN tests inside the VM (vcan0)"
+  bash scripts/setup-vm.sh
+  HRC_CAN_PYTHON="$root/.venv-can/bin/python" \
+    cargo test -p drivers --features vcan-tests --test netft_can \
+    --config "target.x86_64-unknown-linux-gnu.runner=[\"$root/scripts/vcan-vm/run.sh\",\"--\"]" \
+    2>&1 | tee target/test-output-vcan.txt
+else
+  echo "!! HRC_SKIP_VM=1: SocketCAN tests are SKIPPED"
+  summary+=("vcan: skipped (HRC_SKIP_VM=1)")
+fi
+
+for line in "${summary[@]}"; do echo "!! $line"; done
+echo "== all tests passed"

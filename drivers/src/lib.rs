@@ -3,4 +3,5 @@
 //! Transport only; all encoding and decoding lives in `protocol`.
 
 pub mod netft;
+pub mod netft_can;
 pub mod sawyer;

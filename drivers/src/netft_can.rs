@@ -1,0 +1,337 @@
+//! ATI Net F/T over CAN (Net F/T manual §15) through SocketCAN on tokio: the bridge's polling
+//! driver and a device emulator. The frames themselves are `protocol::netft::can` (sans-IO).
+//!
+//! The device answers each one-byte request on the base identifier: short data as two frames
+//! on base+5 and base+6 (documented), long data on base+1..=base+4 (inferred, see
+//! `docs/protocols/netft.md`). A new request aborts a reply still in progress, so the driver
+//! sends one request at a time and waits for its reply or a timeout.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use protocol::netft::can::{CanAssembler, CanFrame, CanMessage, CanRequest, CanSample, ShortData};
+use socketcan::tokio::CanSocket;
+use socketcan::{EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
+use tokio::sync::Mutex;
+
+/// Errors of the CAN driver and emulator.
+#[derive(Debug, thiserror::Error)]
+pub enum NetftCanError {
+    /// The SocketCAN interface could not be opened or used.
+    #[error("CAN interface {iface}: {source}")]
+    Io {
+        /// Interface name.
+        iface: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// No complete reply arrived in time.
+    #[error("no reply from the Net F/T on CAN base id {base:#x} within {timeout:?}")]
+    Timeout {
+        /// Base identifier.
+        base: u32,
+        /// The timeout.
+        timeout: Duration,
+    },
+    /// A frame could not be built.
+    #[error("CAN frame: {0}")]
+    Frame(#[from] protocol::netft::NetftError),
+}
+
+/// Counters of a CAN endpoint.
+#[derive(Debug, Default)]
+pub struct CanStats {
+    /// Frames sent.
+    pub sent: AtomicU64,
+    /// Frames received that belonged to this sensor.
+    pub received: AtomicU64,
+    /// Frames in the sensor's id range that did not decode (counted, skipped).
+    pub malformed: AtomicU64,
+    /// Requests that timed out.
+    pub timeouts: AtomicU64,
+}
+
+fn to_socketcan(frame: &CanFrame) -> Option<socketcan::CanFrame> {
+    let id: Id = if frame.id() <= 0x7FF {
+        Id::Standard(StandardId::new(frame.id() as u16)?)
+    } else {
+        Id::Extended(ExtendedId::new(frame.id())?)
+    };
+    socketcan::CanFrame::new(id, frame.data())
+}
+
+fn from_socketcan(frame: &socketcan::CanFrame) -> Option<CanFrame> {
+    if !matches!(frame, socketcan::CanFrame::Data(_)) {
+        return None;
+    }
+    let id = match frame.id() {
+        Id::Standard(s) => u32::from(s.as_raw()),
+        Id::Extended(e) => e.as_raw(),
+    };
+    CanFrame::new(id, frame.data()).ok()
+}
+
+fn open(iface: &str, base: u32) -> Result<CanSocket, NetftCanError> {
+    let io = |source| NetftCanError::Io {
+        iface: iface.to_owned(),
+        source,
+    };
+    let socket = CanSocket::open(iface).map_err(io)?;
+    // Only this sensor's seven identifiers reach us.
+    let filters: Vec<socketcan::CanFilter> = (0..=6)
+        .map(|o| socketcan::CanFilter::new(base + o, 0x1FFF_FFFF))
+        .collect();
+    socket.set_filters(&filters).map_err(io)?;
+    Ok(socket)
+}
+
+/// A force/torque sample read over CAN.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CanWrench {
+    /// Monotonic receive time.
+    pub received: Instant,
+    /// The raw sample (counts, status, sample number).
+    pub sample: CanSample,
+}
+
+/// The bridge's side: polls the sensor with short-data (or long-data) requests.
+#[derive(Debug)]
+pub struct NetftCanDriver {
+    socket: CanSocket,
+    iface: String,
+    base: u32,
+    timeout: Duration,
+    stats: Arc<CanStats>,
+}
+
+impl NetftCanDriver {
+    /// Opens `iface` for the sensor whose DIP switches set base identifier `base`.
+    pub fn open(iface: &str, base: u32, timeout: Duration) -> Result<Self, NetftCanError> {
+        Ok(Self {
+            socket: open(iface, base)?,
+            iface: iface.to_owned(),
+            base,
+            timeout,
+            stats: Arc::default(),
+        })
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> Arc<CanStats> {
+        self.stats.clone()
+    }
+
+    async fn send(&self, request: CanRequest) -> Result<(), NetftCanError> {
+        let frame = CanMessage::Request(request).encode(self.base)?;
+        let frame =
+            to_socketcan(&frame).ok_or(protocol::netft::NetftError::CanIdOutOfRange(self.base))?;
+        self.socket
+            .write_frame(frame)
+            .await
+            .map_err(|source| NetftCanError::Io {
+                iface: self.iface.clone(),
+                source,
+            })?;
+        self.stats.sent.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// Sends `request` and waits for the complete reply.
+    pub async fn request(&self, request: CanRequest) -> Result<CanWrench, NetftCanError> {
+        self.send(request).await?;
+        let deadline = tokio::time::Instant::now() + self.timeout;
+        let mut assembler = CanAssembler::new();
+        loop {
+            let read = tokio::time::timeout_at(deadline, self.socket.read_frame()).await;
+            let frame = match read {
+                Err(_) => {
+                    self.stats.timeouts.fetch_add(1, Ordering::Relaxed);
+                    return Err(NetftCanError::Timeout {
+                        base: self.base,
+                        timeout: self.timeout,
+                    });
+                }
+                Ok(Err(source)) => {
+                    return Err(NetftCanError::Io {
+                        iface: self.iface.clone(),
+                        source,
+                    });
+                }
+                Ok(Ok(frame)) => frame,
+            };
+            let Some(frame) = from_socketcan(&frame) else {
+                continue;
+            };
+            self.stats.received.fetch_add(1, Ordering::Relaxed);
+            let message = match CanMessage::decode(self.base, &frame) {
+                Ok(m) => m,
+                Err(e) => {
+                    self.stats.malformed.fetch_add(1, Ordering::Relaxed);
+                    tracing::debug!(id = frame.id(), data = ?frame.data(), "malformed Net F/T CAN frame: {e}");
+                    continue;
+                }
+            };
+            if let Some(sample) = assembler.push(&message) {
+                return Ok(CanWrench {
+                    received: Instant::now(),
+                    sample,
+                });
+            }
+        }
+    }
+
+    /// Reads one short-data sample (16-bit counts).
+    pub async fn read_short(&self) -> Result<CanWrench, NetftCanError> {
+        self.request(CanRequest::ShortData).await
+    }
+
+    /// Biases (tares) the sensor. The device sends no reply.
+    pub async fn bias(&self) -> Result<(), NetftCanError> {
+        self.send(CanRequest::Bias).await
+    }
+
+    /// Inferred opcode: clears the threshold latch. The device sends no reply.
+    pub async fn clear_latch(&self) -> Result<(), NetftCanError> {
+        self.send(CanRequest::ClearLatch).await
+    }
+}
+
+/// Where the emulator's forces come from: counts at the time of a request.
+pub trait CanWrenchSource: Send {
+    /// The current Fx, Fy, Fz, Tx, Ty, Tz in 32-bit counts.
+    fn counts(&mut self) -> [i32; 6];
+}
+
+impl<F: FnMut() -> [i32; 6] + Send> CanWrenchSource for F {
+    fn counts(&mut self) -> [i32; 6] {
+        self()
+    }
+}
+
+/// The device's side: answers requests on `base` like the Net F/T's CAN interface.
+#[derive(Debug)]
+pub struct NetftCanEmulator {
+    socket: CanSocket,
+    iface: String,
+    base: u32,
+    stats: Arc<CanStats>,
+}
+
+impl NetftCanEmulator {
+    /// Opens `iface` and answers for base identifier `base`.
+    pub fn open(iface: &str, base: u32) -> Result<Self, NetftCanError> {
+        let socket = CanSocket::open(iface).map_err(|source| NetftCanError::Io {
+            iface: iface.to_owned(),
+            source,
+        })?;
+        let filter = [socketcan::CanFilter::new(base, 0x1FFF_FFFF)];
+        socket
+            .set_filters(&filter)
+            .map_err(|source| NetftCanError::Io {
+                iface: iface.to_owned(),
+                source,
+            })?;
+        Ok(Self {
+            socket,
+            iface: iface.to_owned(),
+            base,
+            stats: Arc::default(),
+        })
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> Arc<CanStats> {
+        self.stats.clone()
+    }
+
+    /// Serves requests until the socket fails; bias subtracts the counts at that moment.
+    pub async fn serve(self, source: Arc<Mutex<dyn CanWrenchSource>>) -> Result<(), NetftCanError> {
+        let mut bias = [0i32; 6];
+        let mut sample: u32 = 0;
+        loop {
+            let frame = self
+                .socket
+                .read_frame()
+                .await
+                .map_err(|source| NetftCanError::Io {
+                    iface: self.iface.clone(),
+                    source,
+                })?;
+            let Some(frame) = from_socketcan(&frame) else {
+                continue;
+            };
+            self.stats.received.fetch_add(1, Ordering::Relaxed);
+            let request = match CanMessage::decode(self.base, &frame) {
+                Ok(CanMessage::Request(r)) => r,
+                Ok(_) | Err(_) => {
+                    self.stats.malformed.fetch_add(1, Ordering::Relaxed);
+                    continue;
+                }
+            };
+            let raw = source.lock().await.counts();
+            let counts: [i32; 6] = std::array::from_fn(|i| raw[i].wrapping_sub(bias[i]));
+            let replies: Vec<CanMessage> = match request {
+                CanRequest::Bias => {
+                    bias = raw;
+                    continue;
+                }
+                CanRequest::ClearLatch => continue,
+                CanRequest::ShortData => {
+                    sample = sample.wrapping_add(1);
+                    let short = ShortData {
+                        counts: counts.map(|c| c.clamp(i16::MIN.into(), i16::MAX.into()) as i16),
+                        status: 0,
+                        sample: sample as u16,
+                    };
+                    short.to_messages().to_vec()
+                }
+                CanRequest::LongData => {
+                    sample = sample.wrapping_add(1);
+                    long_replies(counts, 0, sample)
+                }
+            };
+            for reply in replies {
+                let frame = reply.encode(self.base)?;
+                let Some(frame) = to_socketcan(&frame) else {
+                    continue;
+                };
+                self.socket
+                    .write_frame(frame)
+                    .await
+                    .map_err(|source| NetftCanError::Io {
+                        iface: self.iface.clone(),
+                        source,
+                    })?;
+                self.stats.sent.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}
+
+/// Inferred layout: base+1 (Fx, Tx), base+2 (Fy, Ty), base+3 (Fz, Tz), base+4 (status, sample).
+fn long_replies(c: [i32; 6], status: u32, sample: u32) -> Vec<CanMessage> {
+    use protocol::netft::can::LongReply;
+    vec![
+        CanMessage::Long(LongReply {
+            index: 0,
+            first: c[0],
+            second: c[3],
+        }),
+        CanMessage::Long(LongReply {
+            index: 1,
+            first: c[1],
+            second: c[4],
+        }),
+        CanMessage::Long(LongReply {
+            index: 2,
+            first: c[2],
+            second: c[5],
+        }),
+        CanMessage::Long(LongReply {
+            index: 3,
+            first: status as i32,
+            second: sample as i32,
+        }),
+    ]
+}

@@ -1,0 +1,131 @@
+//! Net F/T over real SocketCAN (vcan0), run inside the project's VM (`scripts/vcan-vm/run.sh`):
+//! our driver against our emulator, and python-can as an independent peer of the emulator.
+//! Built only with `--features vcan-tests`; `scripts/test.sh` runs it in the VM.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use drivers::netft_can::{NetftCanDriver, NetftCanEmulator};
+use protocol::netft::can::CanSample;
+use tokio::sync::Mutex;
+
+const IFACE: &str = "vcan0";
+const TRUE_COUNTS: [i32; 6] = [1200, -2400, 3600, -480, 960, -1440];
+
+fn start_emulator(base: u32) -> Arc<drivers::netft_can::CanStats> {
+    let emulator = NetftCanEmulator::open(IFACE, base).expect("open vcan0 (run inside the VM)");
+    let stats = emulator.stats();
+    let source = Arc::new(Mutex::new(|| TRUE_COUNTS));
+    tokio::spawn(emulator.serve(source));
+    stats
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn driver_reads_short_data_and_biases() {
+    let base = 0x020;
+    let emulator_stats = start_emulator(base);
+    let driver = NetftCanDriver::open(IFACE, base, Duration::from_secs(2)).unwrap();
+    let CanSample::Short(first) = driver.read_short().await.unwrap().sample else {
+        panic!("short")
+    };
+    assert_eq!(first.counts.map(i32::from), TRUE_COUNTS);
+    let mut last = first.sample;
+    for _ in 0..200 {
+        let CanSample::Short(s) = driver.read_short().await.unwrap().sample else {
+            panic!("short")
+        };
+        assert_eq!(
+            s.sample,
+            last.wrapping_add(1),
+            "sample numbers count up by one"
+        );
+        last = s.sample;
+    }
+    driver.bias().await.unwrap();
+    let CanSample::Short(after) = driver.read_short().await.unwrap().sample else {
+        panic!("short")
+    };
+    assert_eq!(after.counts, [0; 6]);
+    let stats = driver.stats();
+    assert_eq!(stats.timeouts.load(std::sync::atomic::Ordering::Relaxed), 0);
+    assert_eq!(
+        stats.malformed.load(std::sync::atomic::Ordering::Relaxed),
+        0
+    );
+    assert_eq!(
+        emulator_stats
+            .sent
+            .load(std::sync::atomic::Ordering::Relaxed),
+        2 * 202
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn garbage_on_the_bus_is_counted_and_skipped() {
+    let base = 0x040;
+    start_emulator(base);
+    let driver = NetftCanDriver::open(IFACE, base, Duration::from_secs(2)).unwrap();
+    // A stranger on the bus sends a malformed frame in our id range (wrong DLC on base+5).
+    let raw = socketcan::tokio::CanSocket::open(IFACE).unwrap();
+    use socketcan::EmbeddedFrame;
+    let bad = socketcan::CanFrame::new(
+        socketcan::StandardId::new((base + 5) as u16).unwrap(),
+        &[1, 2, 3],
+    )
+    .unwrap();
+    raw.write_frame(bad).await.unwrap();
+    let CanSample::Short(s) = driver.read_short().await.unwrap().sample else {
+        panic!("short")
+    };
+    assert_eq!(s.counts.map(i32::from), TRUE_COUNTS);
+    assert_eq!(
+        driver
+            .stats()
+            .malformed
+            .load(std::sync::atomic::Ordering::Relaxed),
+        1
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn silent_sensor_times_out() {
+    let driver = NetftCanDriver::open(IFACE, 0x100, Duration::from_millis(200)).unwrap();
+    let err = driver.read_short().await.unwrap_err();
+    assert!(err.to_string().contains("no reply"), "{err}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn python_can_peer_reads_our_emulator() {
+    let Some(python) = std::env::var_os("HRC_CAN_PYTHON") else {
+        panic!(
+            "HRC_CAN_PYTHON (the venv's python with python-can) is not set; scripts/test.sh sets it"
+        );
+    };
+    let base = 0x060;
+    start_emulator(base);
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scripts/peers/can/netft_can_peer.py"
+    );
+    let expect = TRUE_COUNTS.map(|c| c.to_string()).join(",");
+    let out = tokio::process::Command::new(python)
+        .args([
+            script,
+            "--iface",
+            IFACE,
+            "--base",
+            &format!("{base:#x}"),
+            "--expect",
+            &expect,
+        ])
+        .output()
+        .await
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    println!("{text}");
+    assert!(out.status.success(), "python-can peer failed: {text}");
+}
