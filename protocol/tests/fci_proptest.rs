@@ -45,7 +45,7 @@ impl Pool<'_> {
     }
 }
 
-const STATE_FLOATS: usize = 300;
+const STATE_FLOATS: usize = 330;
 
 fn state_for(v: Version) -> impl Strategy<Value = RobotState> {
     let floats = if v.has_float_state() {
