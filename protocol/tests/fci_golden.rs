@@ -128,10 +128,13 @@ fn all_requests(v: Version) -> Vec<Request> {
     out
 }
 
+/// (kind, v5 id, v10 id, v5 total size, v10 total size).
+type SpecRow = (CommandKind, Option<u32>, Option<u32>, usize, usize);
+
 #[test]
 fn request_sizes_and_ids_match_spec_2_4() {
     // (kind, v5 id, v10 id, v5 size, v10 size) from §2.4 and the [RUN]/[MOCK] header sizes.
-    let table: &[(CommandKind, Option<u32>, Option<u32>, usize, usize)] = &[
+    let table: &[SpecRow] = &[
         (CommandKind::Connect, Some(0), Some(0), 16, 16),
         (CommandKind::Move, Some(1), Some(1), 68, 125),
         (CommandKind::StopMove, Some(2), Some(2), 12, 12),

@@ -1,6 +1,7 @@
 //! Fuzz entry points (called by `protocol/fuzz/fuzz_targets/*.rs` and by the robustness test).
 //!
-//! Each function decodes `data` in every applicable version and direction; whatever decodes
+//! Each function decodes `data` in every applicable version and direction (one
+//! representative per group of versions with identical wire format); whatever decodes
 //! is re-encoded, and the re-encoding must be byte-identical to the input and decode to the
 //! same value. A failed assertion here is a codec bug.
 #![allow(clippy::panic, clippy::expect_used, clippy::unwrap_used)]
@@ -8,9 +9,22 @@
 use super::gripper;
 use super::{Request, Response, RobotCommand, RobotState, TcpFramer, Version};
 
+/// One version per distinct RobotState layout/enum range: v5 = v6, v7 = v8 = v9, v10.
+const STATE_VERSIONS: [Version; 3] = [Version::V5, Version::V7, Version::V10];
+/// One version per distinct RobotCommand layout: v5 = v6 (370 B), v7+ (371 B).
+const COMMAND_VERSIONS: [Version; 2] = [Version::V5, Version::V7];
+/// One version per distinct TCP id map / payload set (v9 is identical to v8).
+const TCP_VERSIONS: [Version; 5] = [
+    Version::V5,
+    Version::V6,
+    Version::V7,
+    Version::V8,
+    Version::V10,
+];
+
 /// RobotState datagram in every version.
 pub fn state(data: &[u8]) {
-    for v in Version::ALL {
+    for v in STATE_VERSIONS {
         if let Ok(s) = RobotState::decode(v, data) {
             let enc = s.to_vec(v).expect("re-encode decoded RobotState");
             assert_eq!(enc.as_slice(), data, "RobotState {v:?} bytes");
@@ -21,7 +35,7 @@ pub fn state(data: &[u8]) {
 
 /// RobotCommand datagram in every version.
 pub fn command(data: &[u8]) {
-    for v in Version::ALL {
+    for v in COMMAND_VERSIONS {
         if let Ok(c) = RobotCommand::decode(v, data) {
             let enc = c.to_vec(v).expect("re-encode decoded RobotCommand");
             assert_eq!(enc.as_slice(), data, "RobotCommand {v:?} bytes");
@@ -31,7 +45,7 @@ pub fn command(data: &[u8]) {
 }
 
 fn tcp_message(message: &[u8]) {
-    for v in Version::ALL {
+    for v in TCP_VERSIONS {
         if let Ok((h, req)) = Request::decode(v, message) {
             let enc = req.to_vec(v, h.command_id).expect("re-encode Request");
             assert_eq!(enc.as_slice(), message, "Request {v:?} bytes");
