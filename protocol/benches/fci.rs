@@ -31,6 +31,10 @@ fn bench(c: &mut Criterion) {
         c.bench_function(&format!("RobotState {name} decode"), |b| {
             b.iter(|| RobotState::decode(v, black_box(&bytes)).unwrap())
         });
+        let mut reuse = RobotState::default();
+        c.bench_function(&format!("RobotState {name} decode_into"), |b| {
+            b.iter(|| reuse.decode_into(v, black_box(&bytes)).unwrap())
+        });
         let mut buf = [0u8; STATE_MAX_SIZE];
         c.bench_function(&format!("RobotState {name} encode"), |b| {
             b.iter(|| black_box(&state).encode(v, &mut buf).unwrap())

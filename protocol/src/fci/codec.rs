@@ -254,3 +254,213 @@ pub(crate) fn ensure_room(buf: &[u8], needed: usize) -> Result<(), FciError> {
         Ok(())
     }
 }
+
+/// Reads a little-endian f64 at `off`; 0.0 if out of range (callers check sizes first).
+#[inline(always)]
+fn load_f64(buf: &[u8], off: usize) -> f64 {
+    match buf
+        .get(off..off + 8)
+        .and_then(|s| <[u8; 8]>::try_from(s).ok())
+    {
+        Some(b) => f64::from_le_bytes(b),
+        None => 0.0,
+    }
+}
+
+/// Reads a little-endian f32 at `off`, widened; 0.0 if out of range.
+#[inline(always)]
+fn load_f32(buf: &[u8], off: usize) -> f64 {
+    match buf
+        .get(off..off + 4)
+        .and_then(|s| <[u8; 4]>::try_from(s).ok())
+    {
+        Some(b) => f64::from(f32::from_le_bytes(b)),
+        None => 0.0,
+    }
+}
+
+/// Infallible cursor for the 1 kHz fast paths: the caller has checked the exact size, and
+/// float validity is tracked in a flag instead of an early return per element.
+#[derive(Debug)]
+pub(crate) struct FastReader<'a> {
+    buf: &'a [u8],
+    pos: usize,
+    /// Set when a float is non-finite or a bool byte is not 0/1.
+    pub(crate) bad: bool,
+}
+
+impl<'a> FastReader<'a> {
+    pub(crate) fn new(buf: &'a [u8]) -> Self {
+        Self {
+            buf,
+            pos: 0,
+            bad: false,
+        }
+    }
+
+    #[inline(always)]
+    pub(crate) fn u8(&mut self) -> u8 {
+        let v = self.buf.get(self.pos).copied().unwrap_or(0);
+        self.pos += 1;
+        v
+    }
+
+    #[inline(always)]
+    pub(crate) fn u64(&mut self) -> u64 {
+        let v = match self
+            .buf
+            .get(self.pos..self.pos + 8)
+            .and_then(|s| <[u8; 8]>::try_from(s).ok())
+        {
+            Some(b) => u64::from_le_bytes(b),
+            None => 0,
+        };
+        self.pos += 8;
+        v
+    }
+
+    #[inline(always)]
+    pub(crate) fn floats<const N: usize>(&mut self, p: Precision) -> [f64; N] {
+        let mut out = [0.0; N];
+        let mut finite = true;
+        match p {
+            Precision::F64 => {
+                for (i, x) in out.iter_mut().enumerate() {
+                    *x = load_f64(self.buf, self.pos + 8 * i);
+                    finite &= x.is_finite();
+                }
+                self.pos += 8 * N;
+            }
+            Precision::F32 => {
+                for (i, x) in out.iter_mut().enumerate() {
+                    *x = load_f32(self.buf, self.pos + 4 * i);
+                    finite &= x.is_finite();
+                }
+                self.pos += 4 * N;
+            }
+        }
+        self.bad |= !finite;
+        out
+    }
+
+    /// Fills `out` in place with f64 (`F32 = false`) or f32 (`F32 = true`) floats.
+    #[inline(always)]
+    pub(crate) fn fill<const F32: bool>(&mut self, out: &mut [f64]) {
+        let width = if F32 { 4 } else { 8 };
+        let n = out.len();
+        let Some(src) = self.buf.get(self.pos..self.pos + width * n) else {
+            self.bad = true;
+            return;
+        };
+        self.pos += width * n;
+        let mut all = true;
+        if F32 {
+            for (x, c) in out.iter_mut().zip(src.chunks_exact(4)) {
+                let v = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+                all &= v.is_finite();
+                *x = f64::from(v);
+            }
+        } else {
+            for (x, c) in out.iter_mut().zip(src.chunks_exact(8)) {
+                let v = f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
+                all &= v.is_finite();
+                *x = v;
+            }
+        }
+        self.bad |= !all;
+    }
+
+    /// `N` bools packed as bits (bit i = byte i).
+    #[inline(always)]
+    pub(crate) fn bool_bits<const N: usize>(&mut self) -> u64 {
+        let mut bits = 0u64;
+        let mut invalid = 0u8;
+        if let Some(s) = self.buf.get(self.pos..self.pos + N) {
+            for (i, &b) in s.iter().enumerate() {
+                invalid |= b & !1;
+                bits |= u64::from(b & 1) << i;
+            }
+        } else {
+            invalid = 1;
+        }
+        self.pos += N;
+        self.bad |= invalid != 0;
+        bits
+    }
+
+    #[inline(always)]
+    pub(crate) fn bool(&mut self) -> bool {
+        let b = self.u8();
+        self.bad |= b > 1;
+        b == 1
+    }
+}
+
+/// Infallible writer for the fast paths: the caller has checked the buffer size; invalid
+/// floats (non-finite, or overflowing f32) set `bad` instead of returning early.
+#[derive(Debug)]
+pub(crate) struct FastWriter<'a> {
+    buf: &'a mut [u8],
+    pos: usize,
+    /// Set when a float could not be encoded faithfully.
+    pub(crate) bad: bool,
+}
+
+impl<'a> FastWriter<'a> {
+    pub(crate) fn new(buf: &'a mut [u8]) -> Self {
+        Self {
+            buf,
+            pos: 0,
+            bad: false,
+        }
+    }
+
+    #[inline(always)]
+    pub(crate) fn bytes<const N: usize>(&mut self, b: [u8; N]) {
+        if let Some(d) = self.buf.get_mut(self.pos..self.pos + N) {
+            d.copy_from_slice(&b);
+        }
+        self.pos += N;
+    }
+
+    #[inline(always)]
+    pub(crate) fn u8(&mut self, v: u8) {
+        self.bytes([v]);
+    }
+
+    #[inline(always)]
+    pub(crate) fn u64(&mut self, v: u64) {
+        self.bytes(v.to_le_bytes());
+    }
+
+    #[inline(always)]
+    pub(crate) fn floats(&mut self, values: &[f64], p: Precision) {
+        let mut finite = true;
+        match p {
+            Precision::F64 => {
+                for &v in values {
+                    finite &= v.is_finite();
+                    self.bytes(v.to_le_bytes());
+                }
+            }
+            Precision::F32 => {
+                for &v in values {
+                    let n = v as f32;
+                    finite &= n.is_finite();
+                    self.bytes(n.to_le_bytes());
+                }
+            }
+        }
+        self.bad |= !finite;
+    }
+
+    #[inline(always)]
+    pub(crate) fn bool_bits<const N: usize>(&mut self, bits: u64) {
+        if let Some(d) = self.buf.get_mut(self.pos..self.pos + N) {
+            for (i, b) in d.iter_mut().enumerate() {
+                *b = ((bits >> i) & 1) as u8;
+            }
+        }
+        self.pos += N;
+    }
+}

@@ -2,7 +2,7 @@
 //! 370 B in v5/v6, 371 B from v7 on (adds `torque_command_finished`).
 
 use super::Version;
-use super::codec::{Precision, Reader, Writer, ensure_room};
+use super::codec::{FastReader, Precision, Reader, Writer, ensure_room};
 use super::errors::FciError;
 
 const F64: Precision = Precision::F64;
@@ -76,6 +76,45 @@ impl RobotCommand {
                 actual: bytes.len(),
             });
         }
+        if let Some(c) = Self::decode_fast(version, bytes) {
+            return Ok(c);
+        }
+        Self::decode_checked(version, bytes)
+    }
+
+    /// Infallible read of a correctly sized datagram; `None` if any field is invalid.
+    #[inline(always)]
+    fn decode_fast(version: Version, bytes: &[u8]) -> Option<Self> {
+        let mut r = FastReader::new(bytes);
+        let message_id = r.u64();
+        let motion = MotionGeneratorCommand {
+            q_c: r.floats(F64),
+            dq_c: r.floats(F64),
+            o_t_ee_c: r.floats(F64),
+            o_dp_ee_c: r.floats(F64),
+            elbow_c: r.floats(F64),
+            valid_elbow: r.bool(),
+            motion_generation_finished: r.bool(),
+        };
+        let tau_j_d = r.floats(F64);
+        let torque_command_finished = version.has_torque_command_finished() && r.bool();
+        if r.bad {
+            return None;
+        }
+        Some(Self {
+            message_id,
+            motion,
+            control: ControllerCommand {
+                tau_j_d,
+                torque_command_finished,
+            },
+        })
+    }
+
+    /// Checked read that names the invalid field.
+    #[cold]
+    #[inline(never)]
+    fn decode_checked(version: Version, bytes: &[u8]) -> Result<Self, FciError> {
         let mut r = Reader::new(bytes, "RobotCommand");
         let message_id = r.u64()?;
         let motion = MotionGeneratorCommand {

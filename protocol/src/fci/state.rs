@@ -5,7 +5,7 @@
 //! - v10: 1377 B, every float f32, plus `accelerometer_top` / `accelerometer_bottom`.
 
 use super::Version;
-use super::codec::{Precision, Reader, Writer, ensure_room};
+use super::codec::{FastReader, FastWriter, Precision, Reader, Writer, ensure_room};
 use super::errors::FciError;
 use super::modes::{ControllerMode, ERROR_COUNT, Errors, MotionGeneratorMode, RobotMode};
 
@@ -163,6 +163,15 @@ impl RobotState {
     /// Decodes one datagram of `version`. Any size other than [`RobotState::size`],
     /// a NaN/infinite float, a bool byte other than 0/1 or an out-of-range mode is an error.
     pub fn decode(version: Version, bytes: &[u8]) -> Result<Self, FciError> {
+        let mut out = Self::default();
+        out.decode_into(version, bytes)?;
+        Ok(out)
+    }
+
+    /// Decodes one datagram of `version` into `self`, in place (no copy of the ~2.5 kB
+    /// struct; the 1 kHz loop can reuse one `RobotState`). Same checks as
+    /// [`RobotState::decode`]; on error `self` holds unspecified (but valid) values.
+    pub fn decode_into(&mut self, version: Version, bytes: &[u8]) -> Result<(), FciError> {
         let expected = Self::size(version);
         if bytes.len() != expected {
             return Err(FciError::WrongSize {
@@ -171,13 +180,21 @@ impl RobotState {
                 actual: bytes.len(),
             });
         }
-        match precision(version) {
-            Precision::F64 => Self::decode_with(version, bytes, Precision::F64),
-            Precision::F32 => Self::decode_with(version, bytes, Precision::F32),
+        // Fast path without per-field error plumbing; on any invalid field, the checked
+        // decoder runs again to name the field in the error.
+        let ok = match precision(version) {
+            Precision::F64 => Self::decode_fast_into::<false>(version, bytes, self),
+            Precision::F32 => Self::decode_fast_into::<true>(version, bytes, self),
+        };
+        if ok {
+            return Ok(());
         }
+        *self = Self::decode_with(version, bytes, precision(version))?;
+        Ok(())
     }
 
-    #[inline(always)]
+    #[cold]
+    #[inline(never)]
     fn decode_with(version: Version, bytes: &[u8], p: Precision) -> Result<Self, FciError> {
         let mut r = Reader::new(bytes, "RobotState");
         let message_id = r.u64()?;
@@ -288,6 +305,81 @@ impl RobotState {
         })
     }
 
+    /// Infallible in-place read of a correctly sized datagram; `false` if any field is invalid
+    /// (then `out` holds partial data and the checked decoder reports the error).
+    #[inline(always)]
+    fn decode_fast_into<const F32: bool>(version: Version, bytes: &[u8], out: &mut Self) -> bool {
+        let mut r = FastReader::new(bytes);
+        out.message_id = r.u64();
+        r.fill::<F32>(&mut out.o_t_ee);
+        r.fill::<F32>(&mut out.o_t_ee_d);
+        r.fill::<F32>(&mut out.f_t_ee);
+        r.fill::<F32>(&mut out.ee_t_k);
+        r.fill::<F32>(&mut out.f_t_ne);
+        r.fill::<F32>(&mut out.ne_t_ee);
+        r.fill::<F32>(core::slice::from_mut(&mut out.m_ee));
+        r.fill::<F32>(&mut out.i_ee);
+        r.fill::<F32>(&mut out.f_x_cee);
+        r.fill::<F32>(core::slice::from_mut(&mut out.m_load));
+        r.fill::<F32>(&mut out.i_load);
+        r.fill::<F32>(&mut out.f_x_cload);
+        r.fill::<F32>(&mut out.elbow);
+        r.fill::<F32>(&mut out.elbow_d);
+        r.fill::<F32>(&mut out.tau_j);
+        r.fill::<F32>(&mut out.tau_j_d);
+        r.fill::<F32>(&mut out.dtau_j);
+        r.fill::<F32>(&mut out.q);
+        r.fill::<F32>(&mut out.q_d);
+        r.fill::<F32>(&mut out.dq);
+        r.fill::<F32>(&mut out.dq_d);
+        r.fill::<F32>(&mut out.ddq_d);
+        r.fill::<F32>(&mut out.joint_contact);
+        r.fill::<F32>(&mut out.cartesian_contact);
+        r.fill::<F32>(&mut out.joint_collision);
+        r.fill::<F32>(&mut out.cartesian_collision);
+        r.fill::<F32>(&mut out.tau_ext_hat_filtered);
+        r.fill::<F32>(&mut out.o_f_ext_hat_k);
+        r.fill::<F32>(&mut out.k_f_ext_hat_k);
+        r.fill::<F32>(&mut out.o_dp_ee_d);
+        r.fill::<F32>(&mut out.o_ddp_o);
+        r.fill::<F32>(&mut out.elbow_c);
+        r.fill::<F32>(&mut out.delbow_c);
+        r.fill::<F32>(&mut out.ddelbow_c);
+        r.fill::<F32>(&mut out.o_t_ee_c);
+        r.fill::<F32>(&mut out.o_dp_ee_c);
+        r.fill::<F32>(&mut out.o_ddp_ee_c);
+        r.fill::<F32>(&mut out.theta);
+        r.fill::<F32>(&mut out.dtheta);
+        if version.has_float_state() {
+            for a in &mut out.accelerometer_top {
+                r.fill::<F32>(a);
+            }
+            for a in &mut out.accelerometer_bottom {
+                r.fill::<F32>(a);
+            }
+        } else {
+            out.accelerometer_top = [[0.0; 3]; 6];
+            out.accelerometer_bottom = [[0.0; 3]; 6];
+        }
+        let modes = (
+            MotionGeneratorMode::from_code(version, r.u8()),
+            ControllerMode::from_code(r.u8()),
+        );
+        out.errors = Errors::from_bits(r.bool_bits::<ERROR_COUNT>());
+        out.reflex_reason = Errors::from_bits(r.bool_bits::<ERROR_COUNT>());
+        let robot_mode = RobotMode::from_code(r.u8());
+        r.fill::<F32>(core::slice::from_mut(&mut out.control_command_success_rate));
+        match (modes, robot_mode) {
+            ((Ok(mg), Ok(cm)), Ok(rm)) if !r.bad => {
+                out.motion_generator_mode = mg;
+                out.controller_mode = cm;
+                out.robot_mode = rm;
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// Encodes into `buf` for `version`; returns the datagram size.
     ///
     /// v10 narrows every float to f32 (round to nearest); a finite value beyond f32's range
@@ -297,9 +389,13 @@ impl RobotState {
     pub fn encode(&self, version: Version, buf: &mut [u8]) -> Result<usize, FciError> {
         let size = Self::size(version);
         ensure_room(buf, size)?;
-        match precision(version) {
-            Precision::F64 => self.encode_with(version, buf, Precision::F64)?,
-            Precision::F32 => self.encode_with(version, buf, Precision::F32)?,
+        let ok = match precision(version) {
+            Precision::F64 => self.encode_fast(version, buf, Precision::F64),
+            Precision::F32 => self.encode_fast(version, buf, Precision::F32),
+        };
+        if !ok {
+            // Re-run the checked encoder to report which field is invalid.
+            self.encode_with(version, buf, precision(version))?;
         }
         Ok(size)
     }
@@ -311,7 +407,8 @@ impl RobotState {
         Ok(out)
     }
 
-    #[inline(always)]
+    #[cold]
+    #[inline(never)]
     fn encode_with(&self, version: Version, buf: &mut [u8], p: Precision) -> Result<(), FciError> {
         let mut w = Writer::new(buf);
         w.u64(self.message_id)?;
@@ -381,5 +478,68 @@ impl RobotState {
         )?;
         debug_assert_eq!(w.position(), Self::size(version));
         Ok(())
+    }
+
+    #[inline(always)]
+    fn encode_fast(&self, version: Version, buf: &mut [u8], p: Precision) -> bool {
+        let mut w = FastWriter::new(buf);
+        w.u64(self.message_id);
+        w.floats(&self.o_t_ee, p);
+        w.floats(&self.o_t_ee_d, p);
+        w.floats(&self.f_t_ee, p);
+        w.floats(&self.ee_t_k, p);
+        w.floats(&self.f_t_ne, p);
+        w.floats(&self.ne_t_ee, p);
+        w.floats(&[self.m_ee], p);
+        w.floats(&self.i_ee, p);
+        w.floats(&self.f_x_cee, p);
+        w.floats(&[self.m_load], p);
+        w.floats(&self.i_load, p);
+        w.floats(&self.f_x_cload, p);
+        w.floats(&self.elbow, p);
+        w.floats(&self.elbow_d, p);
+        w.floats(&self.tau_j, p);
+        w.floats(&self.tau_j_d, p);
+        w.floats(&self.dtau_j, p);
+        w.floats(&self.q, p);
+        w.floats(&self.q_d, p);
+        w.floats(&self.dq, p);
+        w.floats(&self.dq_d, p);
+        w.floats(&self.ddq_d, p);
+        w.floats(&self.joint_contact, p);
+        w.floats(&self.cartesian_contact, p);
+        w.floats(&self.joint_collision, p);
+        w.floats(&self.cartesian_collision, p);
+        w.floats(&self.tau_ext_hat_filtered, p);
+        w.floats(&self.o_f_ext_hat_k, p);
+        w.floats(&self.k_f_ext_hat_k, p);
+        w.floats(&self.o_dp_ee_d, p);
+        w.floats(&self.o_ddp_o, p);
+        w.floats(&self.elbow_c, p);
+        w.floats(&self.delbow_c, p);
+        w.floats(&self.ddelbow_c, p);
+        w.floats(&self.o_t_ee_c, p);
+        w.floats(&self.o_dp_ee_c, p);
+        w.floats(&self.o_ddp_ee_c, p);
+        w.floats(&self.theta, p);
+        w.floats(&self.dtheta, p);
+        if version.has_float_state() {
+            for a in &self.accelerometer_top {
+                w.floats(a, p);
+            }
+            for a in &self.accelerometer_bottom {
+                w.floats(a, p);
+            }
+        }
+        let Some(mg) = self.motion_generator_mode.code(version) else {
+            return false;
+        };
+        w.u8(mg);
+        w.u8(self.controller_mode.code());
+        w.bool_bits::<ERROR_COUNT>(self.errors.bits());
+        w.bool_bits::<ERROR_COUNT>(self.reflex_reason.bits());
+        w.u8(self.robot_mode.code());
+        w.floats(&[self.control_command_success_rate], p);
+        !w.bad
     }
 }
