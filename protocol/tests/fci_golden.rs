@@ -726,7 +726,7 @@ fn robot_command_layout_and_sizes() {
 
 #[test]
 fn zero_torque_command_v5_bytes() {
-    // A zero-torque "float" command answering state 7: id, then 368 zero bytes.
+    // A zero-torque "float" command answering state 7: the u64 id, then 362 zero bytes.
     let bytes = RobotCommand::torques(7, [0.0; 7])
         .to_vec(Version::V5)
         .unwrap();
