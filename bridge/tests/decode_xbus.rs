@@ -40,6 +40,15 @@ fn several_frames_and_error_reply() {
 }
 
 #[test]
+fn output_configuration_shows_xdi_names() {
+    let v = run("FA FF C1 04 C8 10 00 64 00").unwrap();
+    let c = &v["frames"][0]["payload"]["OutputConfiguration"][0];
+    assert_eq!(c["xdi"], "0xC810");
+    assert_eq!(c["name"], "AwindaSnapshot");
+    assert_eq!(c["rate_hz"], 100);
+}
+
+#[test]
 fn mtdata2_items_are_decoded() {
     // PacketCounter 7 and a float32 identity quaternion.
     let mut p = hex::decode("1020020007").unwrap();

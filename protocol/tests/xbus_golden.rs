@@ -2,7 +2,7 @@
 
 use protocol::xbus::config::{FirmwareRevision, HardwareVersion, OptionFlags};
 use protocol::xbus::message::Message;
-use protocol::xbus::mtdata2::{RealKind, UtcTime, xdi};
+use protocol::xbus::mtdata2::{self, RealKind, UtcTime, xdi};
 use protocol::xbus::*;
 
 fn hex(s: &str) -> Vec<u8> {
@@ -495,7 +495,9 @@ fn mtdata2_every_listed_type_decodes() {
         let m = MtData2::decode(&bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(m.items.len(), 1);
         assert_eq!(m.items[0].name(), name);
-        assert_eq!(m.items[0].xdi(), u16::from_be_bytes([bytes[0], bytes[1]]));
+        let id = u16::from_be_bytes([bytes[0], bytes[1]]);
+        assert_eq!(m.items[0].xdi(), id);
+        assert_eq!(mtdata2::xdi_name(id), name);
         assert_eq!(m.to_bytes().unwrap(), bytes, "{name}");
     }
     let m = MtData2::decode(&hex("1010 0C 000003E8 07EA 0C 0E 09 1E 00 07")).unwrap();

@@ -4,7 +4,7 @@
 
 use super::{Options, Wire};
 use anyhow::{Result, bail};
-use protocol::xbus::mtdata2::DataItem;
+use protocol::xbus::mtdata2::{DataItem, xdi_name};
 use protocol::xbus::{AwindaSnapshot, DeviceId, FrameRef, MessageId, Payload};
 use serde_json::{Value, json};
 
@@ -77,6 +77,23 @@ fn payload_json(p: &Payload) -> Value {
             json!({ "MtData2": { "items": items } })
         }
         Payload::DeviceId(d) => json!({ "DeviceId": device_json(*d) }),
+        Payload::OutputConfiguration(c) => {
+            let v: Vec<Value> =
+                c.0.iter()
+                    .map(|s| {
+                        json!({
+                            "xdi": format!("0x{:04X}", s.xdi),
+                            "name": xdi_name(s.xdi),
+                            "rate_hz": if s.rate == protocol::xbus::config::RATE_MAX {
+                                json!("max (0xFFFF)")
+                            } else {
+                                json!(s.rate)
+                            },
+                        })
+                    })
+                    .collect();
+            json!({ "OutputConfiguration": v })
+        }
         Payload::Error(code) => json!({ "Error": {
             "code": code.raw(),
             "name": format!("{code:?}"),

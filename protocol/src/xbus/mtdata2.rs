@@ -186,6 +186,32 @@ pub mod xdi {
     pub const TYPE_MASK: u16 = 0xFFF0;
 }
 
+/// Name of an XDI's type (precision/frame bits ignored for real-valued types), or "Unknown".
+pub fn xdi_name(id: u16) -> &'static str {
+    if let Some(kind) = RealKind::from_type(id & xdi::TYPE_MASK) {
+        return kind.name();
+    }
+    match id {
+        xdi::UTC_TIME => "UtcTime",
+        xdi::PACKET_COUNTER => "PacketCounter",
+        xdi::SAMPLE_TIME_FINE => "SampleTimeFine",
+        xdi::SAMPLE_TIME_COARSE => "SampleTimeCoarse",
+        xdi::FRAME_RANGE => "FrameRange",
+        xdi::PACKET_COUNTER8 => "PacketCounter8",
+        xdi::BARO_PRESSURE => "BaroPressure",
+        xdi::TRIGGER_IN1 => "TriggerIn1",
+        xdi::TRIGGER_IN2 => "TriggerIn2",
+        0xC810 | 0xC811 => "AwindaSnapshot",
+        xdi::FULL_SNAPSHOT => "FullSnapshot",
+        xdi::STATUS_BYTE => "StatusByte",
+        xdi::STATUS_WORD => "StatusWord",
+        xdi::RSSI => "Rssi",
+        xdi::DEVICE_ID => "DeviceId",
+        xdi::LOCATION_ID => "LocationId",
+        _ => "Unknown",
+    }
+}
+
 /// UTC time item (0x1010), 12 bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct UtcTime {
@@ -287,6 +313,25 @@ impl RealKind {
             MagneticField => xdi::MAGNETIC_FIELD,
         }
     }
+    /// Name as in the XDI table.
+    pub const fn name(self) -> &'static str {
+        use RealKind::*;
+        match self {
+            Temperature => "Temperature",
+            Quaternion => "Quaternion",
+            RotationMatrix => "RotationMatrix",
+            EulerAngles => "EulerAngles",
+            DeltaV => "DeltaV",
+            Acceleration => "Acceleration",
+            FreeAcceleration => "FreeAcceleration",
+            AccelerationHr => "AccelerationHR",
+            RateOfTurn => "RateOfTurn",
+            DeltaQ => "DeltaQ",
+            RateOfTurnHr => "RateOfTurnHR",
+            MagneticField => "MagneticField",
+        }
+    }
+
     /// Number of values.
     pub const fn count(self) -> usize {
         use RealKind::*;
@@ -839,7 +884,8 @@ fn for_each_raw(
 impl MtData2 {
     /// Decodes an MTData2 payload (the frame's data bytes).
     pub fn decode(payload: &[u8]) -> Result<MtData2, Error> {
-        let mut items = Vec::new();
+        // Every item needs at least 3 bytes, so this never over-reserves much.
+        let mut items = Vec::with_capacity((payload.len() / 3).min(32));
         for_each_raw(payload, |xdi, data| {
             items.push(DataItem::decode(xdi, data)?);
             Ok(())
