@@ -328,8 +328,9 @@ fn other_configuration_payloads() {
     ));
     assert_eq!(
         Payload::decode(MessageId::ProductCode, b"AW-A2   ").unwrap(),
-        Payload::ProductCode("AW-A2".into())
+        Payload::ProductCode("AW-A2   ".into())
     );
+    assert_eq!(config::decode_product_code(b"AW-A2 \0\0").unwrap(), "AW-A2");
     assert!(matches!(
         Payload::decode(MessageId::ProductCode, &[b'A'; 21]),
         Err(Error::PayloadLength { got: 21, .. })
@@ -615,4 +616,40 @@ fn mtdata2_encode_rejects_unrepresentable_values() {
         }],
     };
     assert_eq!(nan.to_bytes(), Err(Error::NonFinite { xdi: 0x8020 }));
+}
+
+#[test]
+fn typed_payloads_re_encode_to_the_same_frame() {
+    let frames = [
+        "FA FF 30 00 D1",
+        "FA FF 42 01 04 BA",
+        "FA FF 18 01 02 E6",
+        "FA FF C1 04 C8 10 00 64 00",
+    ];
+    for h in frames {
+        let f = Frame::decode(&hex(h)).unwrap();
+        let m = Message::decode(&f).unwrap();
+        assert_eq!(m.to_frame().unwrap().to_bytes().unwrap(), hex(h), "{h}");
+    }
+    let payloads: Vec<(MessageId, Vec<u8>)> = vec![
+        (MessageId::DeviceId, hex("03701234")),
+        (MessageId::ProductCode, b"MTi-300".to_vec()),
+        (MessageId::HardwareVersion, vec![2, 0]),
+        (MessageId::FirmwareRevision, vec![4, 6, 2]),
+        (MessageId::SetOptionFlags, hex("00000001 00000002")),
+        (MessageId::SetOptionFlagsAck, hex("00000081")),
+        (MessageId::SetErrorMode, hex("0001")),
+        (MessageId::SetLocationId, hex("0005")),
+        (MessageId::SetSyncSettings, vec![7; 12]),
+        (MessageId::ReqFrameRates, hex("C810")),
+        (MessageId::SetClientPriority, vec![200]),
+        (MessageId::Warning, vec![1, 2, 3]),
+    ];
+    for (id, p) in payloads {
+        let decoded = Payload::decode(id, &p).unwrap();
+        assert!(!matches!(decoded, Payload::Raw(_)) || id == MessageId::Warning);
+        assert_eq!(decoded.to_bytes().unwrap(), p, "{id:?}");
+    }
+    let s = awinda::AwindaSnapshot::new(0x00B4_0001, 7);
+    assert_eq!(s.quaternion().unwrap(), [1.0, 0.0, 0.0, 0.0]);
 }

@@ -295,3 +295,26 @@ fn out_of_range_enums_and_non_finite_values_are_typed() {
     p.extend([0u8; 16]);
     assert_eq!(MtData2::decode(&p), Err(Error::NonFinite { xdi: 0x8023 }));
 }
+
+#[test]
+fn valid_frames_with_random_payloads_for_every_message_id() {
+    // Checksums are right, so every frame reaches the typed payload decoders, whose
+    // encode → decode round trip fuzz::framer checks.
+    let mut rng = Rng(0xC0FF_EE00_1234_4321);
+    let mut out = vec![0u8; 4096];
+    for i in 0..300_000 {
+        let mid = (i % 256) as u8;
+        let len = match rng.below(4) {
+            0 => rng.below(3),
+            1 => [1usize, 2, 4, 6, 7, 8, 11, 17, 46, 53, 147, 161][rng.below(12)],
+            _ => rng.below(200),
+        };
+        let mut payload: Vec<u8> = (0..len).map(|_| rng.byte()).collect();
+        if mid == 0x36 && len >= 3 && rng.below(2) == 0 {
+            // Make the first item's size consistent so MTData2 decodes further.
+            payload[2] = (len - 3) as u8;
+        }
+        let n = encode_frame(rng.byte(), mid, &payload, &mut out).unwrap();
+        fuzz::framer(&out[..n]);
+    }
+}

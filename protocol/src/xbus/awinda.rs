@@ -81,6 +81,22 @@ impl AwindaSnapshot {
     /// Encoded size.
     pub const LEN: usize = 46;
 
+    /// A snapshot of MTw `device_id` at `frame_number` with identity orientation, zero
+    /// velocity and no flags (a starting point for emulators).
+    pub fn new(device_id: u32, frame_number: u32) -> Self {
+        Self {
+            device_id,
+            frame_number,
+            iq: [0; 3],
+            iv: [0; 3],
+            mag: [0; 3],
+            baro: 0,
+            status: 0,
+            acc_clipping: 0,
+            gyr_clipping: 0,
+        }
+    }
+
     /// Decodes exactly 46 bytes.
     pub fn decode(bytes: &[u8]) -> Result<Self, Error> {
         if bytes.len() != Self::LEN {

@@ -263,6 +263,13 @@ pub const PRODUCT_CODE_MAX: usize = 20;
 /// Decodes a product code (0x1D): printable ASCII, up to 20 bytes, padding (spaces, NULs)
 /// removed.
 pub fn decode_product_code(payload: &[u8]) -> Result<String, Error> {
+    Ok(product_code_exact(payload)?
+        .trim_end_matches([' ', '\0'])
+        .to_string())
+}
+
+/// Validates a product code payload and returns it as text with any padding kept.
+pub fn product_code_exact(payload: &[u8]) -> Result<String, Error> {
     if payload.len() > PRODUCT_CODE_MAX {
         return Err(Error::PayloadLength {
             what: "ProductCode",
@@ -278,9 +285,7 @@ pub fn decode_product_code(payload: &[u8]) -> Result<String, Error> {
             value: u64::from(*bad),
         });
     }
-    Ok(String::from_utf8_lossy(payload)
-        .trim_end_matches([' ', '\0'])
-        .to_string())
+    Ok(String::from_utf8_lossy(payload).into_owned())
 }
 
 /// Encodes a product code (at most 20 ASCII bytes, not padded).

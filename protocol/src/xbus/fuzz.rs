@@ -34,7 +34,12 @@ pub fn framer(data: &[u8]) {
                 let again = FrameRef::decode(&bytes).map(|r| r.to_owned());
                 assert_eq!(again.as_ref(), Ok(&f), "frame re-decode differs");
                 total_frame_bytes += bytes.len() as u64;
-                let _ = Payload::decode(f.message_id, &f.payload);
+                // A payload that decodes must survive encode → decode unchanged (bytes may differ
+                // where decoding normalises, e.g. product-code padding).
+                if let Ok(p) = Payload::decode(f.message_id, &f.payload) {
+                    let again = p.to_bytes().and_then(|b| Payload::decode(f.message_id, &b));
+                    assert_eq!(again.as_ref(), Ok(&p), "payload round trip differs");
+                }
             }
         }
         rest = rest.get(chunk.len()..).unwrap_or_default();
@@ -45,7 +50,7 @@ pub fn framer(data: &[u8]) {
         total_frame_bytes + s.skipped_bytes + framer.buffered() as u64 == s.bytes_in,
         "framer lost track of bytes"
     );
-    // Every accepted frame is also found by the one-shot decoder.
+    // The one-shot decoder must not panic on the same bytes either.
     let _ = FrameRef::decode_prefix(data);
 }
 

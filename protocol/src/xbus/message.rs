@@ -19,7 +19,7 @@ pub enum Payload {
     Empty,
     /// Device id (0x01), or the MTw id of Accept/RejectMtw (inferred).
     DeviceId(DeviceId),
-    /// Product code (0x1D).
+    /// Product code (0x1D) exactly as sent, padding kept (`config::decode_product_code` trims).
     ProductCode(String),
     /// Hardware version (0x1F).
     HardwareVersion(HardwareVersion),
@@ -91,7 +91,7 @@ impl Payload {
             M::DeviceId | M::AcceptMtw | M::RejectMtw => {
                 Payload::DeviceId(DeviceId(u32_payload(id.name(), p)?))
             }
-            M::ProductCode => Payload::ProductCode(config::decode_product_code(p)?),
+            M::ProductCode => Payload::ProductCode(config::product_code_exact(p)?),
             M::HardwareVersion => Payload::HardwareVersion(HardwareVersion::decode(p)?),
             M::FirmwareRevision => Payload::FirmwareRevision(FirmwareRevision::decode(p)?),
             M::SetBaudrate | M::SetBaudrateAck => match p {

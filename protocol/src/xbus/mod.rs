@@ -21,5 +21,5 @@ pub use error::Error;
 pub use frame::{BID_MASTER, Frame, FrameRef, MAX_PAYLOAD_LEN, PREAMBLE, checksum, encode_frame};
 pub use framer::{Framer, FramerStats};
 pub use ids::{DeviceFamily, DeviceId, ErrorCode, MessageId};
-pub use message::Payload;
+pub use message::{Message, Payload};
 pub use mtdata2::{CoordinateFrame, DataItem, MtData2, Precision, RealFormat};
