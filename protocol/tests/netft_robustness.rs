@@ -233,3 +233,25 @@ fn oversized_and_bad_values() {
     let dtd = "<!DOCTYPE a [<!ENTITY x \"xxxxxxxx\">]><netft><prodname>&x;</prodname></netft>";
     assert!(matches!(NetFtSettings::parse(dtd), Err(NetftError::Xml(_))));
 }
+
+#[test]
+fn escaping_growth_never_breaks_the_round_trip() {
+    // Raw '>' is legal in XML text and grows to "&gt;" when written: near the size limit the
+    // writer must refuse rather than produce a document the parser rejects.
+    let name = ">".repeat(60_000);
+    let doc = format!(
+        "<netft><prodname>{name}</prodname><cfgcpf>1</cfgcpf><cfgcpt>1</cfgcpt>\
+         <scfgfu>N</scfgfu><scfgtu>N-m</scfgtu></netft>"
+    );
+    let settings = NetFtSettings::parse(&doc).unwrap();
+    assert!(matches!(
+        settings.to_xml(),
+        Err(NetftError::Oversized { max: 65_536, .. })
+    ));
+    fuzz::xml(doc.as_bytes());
+    let small = NetFtSettings {
+        product_name: "a>b\"c'd".into(),
+        ..settings
+    };
+    assert_eq!(NetFtSettings::parse(&small.to_xml().unwrap()), Ok(small));
+}

@@ -120,11 +120,14 @@ impl CanRequest {
 
 /// First short-data reply (base+5): Fx, Tx, Fy, Ty as little-endian i16.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
-#[allow(missing_docs)]
 pub struct ShortReply1 {
+    /// Fx counts (bytes 0..2).
     pub fx: i16,
+    /// Tx counts (bytes 2..4).
     pub tx: i16,
+    /// Fy counts (bytes 4..6).
     pub fy: i16,
+    /// Ty counts (bytes 6..8).
     pub ty: i16,
 }
 

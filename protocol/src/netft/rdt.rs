@@ -222,37 +222,66 @@ impl RdtRequest {
 
 /// One bit of the 32-bit status word, named after netft-cpp's `status.cpp` table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[allow(missing_docs)]
 pub enum StatusFault {
+    /// 0x80000000: error summary, set together with any other error bit.
     ErrorSummary,
+    /// 0x40000000: CPU or RAM error.
     CpuOrRam,
+    /// 0x20000000: digital board error.
     DigitalBoard,
+    /// 0x10000000: analog board error.
     AnalogBoard,
+    /// 0x08000000: serial link communication error.
     SerialLinkCommunication,
+    /// 0x04000000: program memory verification error.
     ProgramMemoryVerification,
+    /// 0x02000000: halted due to configuration errors.
     HaltedConfigurationErrors,
+    /// 0x01000000: settings validation error.
     SettingsValidation,
+    /// 0x00800000: configuration incompatible with calibration.
     ConfigurationIncompatibleWithCalibration,
+    /// 0x00400000: network communication failure.
     NetworkCommunication,
+    /// 0x00200000: CAN communication error.
     CanCommunication,
+    /// 0x00100000: RDT communication error.
     RdtCommunication,
+    /// 0x00080000: EtherNet/IP failure.
     EtherNetIp,
+    /// 0x00040000: DeviceNet failure.
     DeviceNet,
+    /// 0x00020000: transducer saturation or A/D error.
     SaturationOrAdc,
+    /// 0x00010000: monitor condition (threshold) latched.
     ThresholdLatched,
+    /// 0x00004000: watchdog.
     Watchdog,
+    /// 0x00002000: stack check.
     StackCheck,
+    /// 0x00001000: serial EEPROM (I2C).
     SerialEeprom,
+    /// 0x00000800: serial flash (SPI).
     SerialFlash,
+    /// 0x00000400: analog-board watchdog.
     AnalogBoardWatchdog,
+    /// 0x00000200: strain-gauge excitation current too high.
     ExcitationCurrentHigh,
+    /// 0x00000100: strain-gauge excitation current too low.
     ExcitationCurrentLow,
+    /// 0x00000080: artificial analog ground out of range.
     ArtificialGroundOutOfRange,
+    /// 0x00000040: analog supply too high.
     AnalogSupplyHigh,
+    /// 0x00000020: analog supply too low.
     AnalogSupplyLow,
+    /// 0x00000010: serial link data unavailable.
     SerialLinkDataUnavailable,
+    /// 0x00000008: reference voltage or power monitoring.
     ReferenceVoltageOrPowerMonitoring,
+    /// 0x00000004: internal temperature.
     InternalTemperature,
+    /// 0x00000002: HTTP failure.
     HttpFailure,
 }
 

@@ -191,7 +191,7 @@ impl NetFtSettings {
 
     /// Writes the document the device serves (root `netft`), readable by [`Self::parse`].
     /// Fails on text that XML cannot carry or that would not read back (control characters,
-    /// surrounding whitespace) and on non-finite max ratings.
+    /// surrounding whitespace), on non-finite max ratings, and on output over [`MAX_XML_LEN`].
     pub fn to_xml(&self) -> Result<String, NetftError> {
         let mut out = String::with_capacity(512);
         out.push_str("<?xml version=\"1.0\" encoding=\"utf-8\"?>\n<netft>\n");
@@ -222,7 +222,7 @@ impl NetFtSettings {
             element(&mut out, "setbias", &join(v))?;
         }
         out.push_str("</netft>\n");
-        Ok(out)
+        fits(out)
     }
 }
 
@@ -250,6 +250,18 @@ impl NetFtCalibrationXml {
         element(&mut out, "calcpf", &self.counts_per_force.to_string())?;
         element(&mut out, "calcpt", &self.counts_per_torque.to_string())?;
         out.push_str("</netftCalibration>\n");
+        fits(out)
+    }
+}
+
+/// A written document must be readable by the parser, size limit included.
+fn fits(out: String) -> Result<String, NetftError> {
+    if out.len() > MAX_XML_LEN {
+        Err(NetftError::Oversized {
+            max: MAX_XML_LEN,
+            actual: out.len(),
+        })
+    } else {
         Ok(out)
     }
 }
@@ -276,8 +288,6 @@ fn element(out: &mut String, name: &'static str, text: &str) -> Result<(), Netft
             '&' => out.push_str("&amp;"),
             '<' => out.push_str("&lt;"),
             '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
             c => out.push(c),
         }
     }
