@@ -674,3 +674,86 @@ fn scaling_units_and_bias() {
         assert_eq!(TorqueUnit::from_code(code).unwrap().code(), code);
     }
 }
+
+#[test]
+fn sequence_tracker_classifies_streams() {
+    use protocol::netft::rdt::{FtOrder, RdtOrder, SequenceCheck, SequenceTracker};
+    let rec = |rdt_sequence, ft_sequence| RdtRecord {
+        rdt_sequence,
+        ft_sequence,
+        ..RdtRecord::default()
+    };
+    let mut t = SequenceTracker::new();
+    let check = |rdt, ft| SequenceCheck { rdt, ft };
+    assert_eq!(
+        t.observe(&rec(1, 1_000_100)),
+        check(RdtOrder::First, FtOrder::First)
+    );
+    assert_eq!(
+        t.observe(&rec(2, 1_000_107)),
+        check(RdtOrder::InOrder, FtOrder::Advancing)
+    );
+    assert_eq!(
+        t.observe(&rec(5, 1_000_130)),
+        check(RdtOrder::Lost(2), FtOrder::Advancing)
+    );
+    assert_eq!(
+        t.observe(&rec(5, 1_000_130)),
+        check(RdtOrder::Duplicate, FtOrder::Stalled)
+    );
+    assert_eq!(
+        t.observe(&rec(4, 1_000_120)),
+        check(RdtOrder::OutOfOrder, FtOrder::Backwards)
+    );
+    assert_eq!(
+        t.observe(&rec(6, 1_000_130)),
+        check(RdtOrder::InOrder, FtOrder::Stalled)
+    );
+    assert_eq!(
+        t.observe(&rec(1, 1_000_200)),
+        check(RdtOrder::NewStream, FtOrder::Advancing)
+    );
+    assert_eq!(
+        t.observe(&rec(2, 3)),
+        check(RdtOrder::InOrder, FtOrder::Restarted)
+    );
+    let mut w = SequenceTracker::new();
+    w.observe(&rec(u32::MAX, u32::MAX));
+    assert_eq!(
+        w.observe(&rec(0, 0)),
+        check(RdtOrder::InOrder, FtOrder::Advancing)
+    );
+}
+
+#[test]
+fn tcp_request_framer_reassembles() {
+    use protocol::netft::tcp::RequestFramer;
+    let mut stream = TcpRequest::ReadCalInfo.to_bytes().to_vec();
+    stream.extend_from_slice(
+        &TcpRequest::ReadFt {
+            monitor_enable: 0,
+            sys_commands: SysCommands(1),
+        }
+        .to_bytes(),
+    );
+    let mut framer = RequestFramer::new();
+    let mut got = Vec::new();
+    for chunk in stream.chunks(7) {
+        let mut rest = chunk;
+        while !rest.is_empty() {
+            let (used, req) = framer.push(rest);
+            rest = &rest[used..];
+            got.extend(req);
+        }
+    }
+    assert_eq!(
+        got,
+        vec![
+            Ok(TcpRequest::ReadCalInfo),
+            Ok(TcpRequest::ReadFt {
+                monitor_enable: 0,
+                sys_commands: SysCommands(1)
+            })
+        ]
+    );
+}

@@ -39,6 +39,15 @@ pub fn tcp(data: &[u8]) {
     if let Ok(reply) = CalInfoReply::decode(data) {
         assert_eq!(&reply.to_bytes()[..], data, "READCALINFO round trip");
     }
+    let mut requests = super::tcp::RequestFramer::new();
+    let mut rest = data;
+    while !rest.is_empty() {
+        let (used, _) = requests.push(rest);
+        if used == 0 {
+            break;
+        }
+        rest = rest.get(used..).unwrap_or(&[]);
+    }
     let mut framer = super::tcp::ReplyFramer::new();
     let mut rest = data;
     while !rest.is_empty() {

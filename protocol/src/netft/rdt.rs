@@ -538,3 +538,103 @@ pub fn encode_datagram(records: &[RdtRecord], buf: &mut [u8]) -> Result<usize, N
     }
     Ok(len)
 }
+
+/// How a record's `rdt_sequence` relates to the previous record's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum RdtOrder {
+    /// The first record seen.
+    First,
+    /// Previous + 1 (with wrap-around).
+    InOrder,
+    /// `rdt_sequence` is 1 again: the device started a new stream (new request).
+    NewStream,
+    /// Records were skipped: this many datagrams' worth lost.
+    Lost(u32),
+    /// Same `rdt_sequence` as before.
+    Duplicate,
+    /// Older than the previous record (reordered on the network).
+    OutOfOrder,
+}
+
+/// How a record's `ft_sequence` relates to the previous record's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum FtOrder {
+    /// The first record seen.
+    First,
+    /// Advanced (by any amount: the internal rate exceeds the output rate).
+    Advancing,
+    /// Did not advance: the sensor's sampling stalled.
+    Stalled,
+    /// Went back to a small value: the sensor restarted (power cycle).
+    Restarted,
+    /// Went backwards otherwise.
+    Backwards,
+}
+
+/// The result of [`SequenceTracker::observe`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct SequenceCheck {
+    /// Datagram order.
+    pub rdt: RdtOrder,
+    /// Sensor sample order.
+    pub ft: FtOrder,
+}
+
+/// Watches `rdt_sequence` (loss, duplication, reordering, new streams) and `ft_sequence`
+/// (stalls, restarts, going backwards), as netft-cpp does. Sans-IO, no allocation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SequenceTracker {
+    last: Option<(u32, u32)>,
+}
+
+impl SequenceTracker {
+    /// `ft_sequence` values at or below this after a backwards jump count as a restart.
+    pub const RESTART_THRESHOLD: u32 = 1 << 16;
+
+    /// A tracker that has seen nothing.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Classifies `record` against the previous one and remembers it (unless it is out of
+    /// order or a duplicate, so that later records are judged against the newest).
+    pub fn observe(&mut self, record: &RdtRecord) -> SequenceCheck {
+        let (rdt, ft) = (record.rdt_sequence, record.ft_sequence);
+        let Some((last_rdt, last_ft)) = self.last else {
+            self.last = Some((rdt, ft));
+            return SequenceCheck {
+                rdt: RdtOrder::First,
+                ft: FtOrder::First,
+            };
+        };
+        let delta = rdt.wrapping_sub(last_rdt);
+        let rdt_order = if rdt == 1 && last_rdt != 0 {
+            RdtOrder::NewStream
+        } else if delta == 1 {
+            RdtOrder::InOrder
+        } else if delta == 0 {
+            RdtOrder::Duplicate
+        } else if delta < 1 << 31 {
+            RdtOrder::Lost(delta - 1)
+        } else {
+            RdtOrder::OutOfOrder
+        };
+        let ft_delta = ft.wrapping_sub(last_ft);
+        let ft_order = if ft_delta == 0 {
+            FtOrder::Stalled
+        } else if ft_delta < 1 << 31 {
+            FtOrder::Advancing
+        } else if ft <= Self::RESTART_THRESHOLD {
+            FtOrder::Restarted
+        } else {
+            FtOrder::Backwards
+        };
+        if !matches!(rdt_order, RdtOrder::Duplicate | RdtOrder::OutOfOrder) {
+            self.last = Some((rdt, ft));
+        }
+        SequenceCheck {
+            rdt: rdt_order,
+            ft: ft_order,
+        }
+    }
+}

@@ -338,3 +338,38 @@ impl ReplyFramer {
         (used, None)
     }
 }
+
+/// Incremental framer for the device side of the TCP stream: requests are fixed 20-byte
+/// blocks without a header, so it only reassembles (there is nothing to resynchronise on).
+/// Never allocates.
+#[derive(Debug, Clone, Default)]
+pub struct RequestFramer {
+    buf: [u8; REQUEST_LEN],
+    len: usize,
+}
+
+impl RequestFramer {
+    /// An empty framer.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Consumes bytes until one 20-byte request is complete; returns the bytes consumed and
+    /// the request (or its decode error) when complete.
+    pub fn push(&mut self, input: &[u8]) -> (usize, Option<Result<TcpRequest, NetftError>>) {
+        let take = (REQUEST_LEN - self.len).min(input.len());
+        if let (Some(dst), Some(src)) = (
+            self.buf.get_mut(self.len..self.len + take),
+            input.get(..take),
+        ) {
+            dst.copy_from_slice(src);
+        }
+        self.len += take;
+        if self.len == REQUEST_LEN {
+            self.len = 0;
+            (take, Some(TcpRequest::decode(&self.buf)))
+        } else {
+            (take, None)
+        }
+    }
+}
