@@ -87,37 +87,61 @@ fn mutate(rng: &mut Rng, seeds: &[Vec<u8>], max_len: usize, out: &mut Vec<u8>) {
     }
 }
 
-fn hammer(target: &str, seed: u64, max_len: usize, f: fn(&[u8])) {
+/// Replays the corpus, then runs `ITERATIONS` mutated inputs through `f`; `accepts` counts
+/// (a sample of) the inputs that decode, so the test fails if the mutator never reaches the round-trip path.
+fn hammer(target: &str, seed: u64, max_len: usize, f: fn(&[u8]), accepts: fn(&[u8]) -> bool) {
     let seeds = corpus(target);
     for s in &seeds {
         f(s);
     }
     let mut rng = Rng(seed);
     let mut buf = Vec::with_capacity(max_len + 8);
+    let mut accepted = 0usize;
     for _ in 0..ITERATIONS {
         mutate(&mut rng, &seeds, max_len, &mut buf);
         f(&buf);
+        accepted += usize::from(accepts(&buf));
     }
+    assert!(
+        accepted > 1000,
+        "{target}: only {accepted} mutated inputs decoded"
+    );
 }
 
 #[test]
 fn rdt_survives_corpus_and_mutations() {
-    hammer("netft_rdt", 1, 1500, fuzz::rdt);
+    hammer("netft_rdt", 1, 1500, fuzz::rdt, |b| {
+        RdtRequest::decode(b).is_ok() || rdt::decode_datagram(b).is_ok()
+    });
 }
 
 #[test]
 fn tcp_survives_corpus_and_mutations() {
-    hammer("netft_tcp", 2, 64, fuzz::tcp);
+    hammer("netft_tcp", 2, 64, fuzz::tcp, |b| {
+        TcpRequest::decode(b).is_ok()
+            || ReadFtReply::decode(b).is_ok()
+            || CalInfoReply::decode(b).is_ok()
+    });
 }
 
 #[test]
 fn xml_survives_corpus_and_mutations() {
-    hammer("netft_xml", 3, 1024, fuzz::xml);
+    hammer("netft_xml", 3, 1024, fuzz::xml, |b| {
+        NetFtSettings::parse_bytes(b).is_ok()
+            || protocol::netft::NetFtCalibrationXml::parse_bytes(b).is_ok()
+    });
 }
 
 #[test]
 fn can_survives_corpus_and_mutations() {
-    hammer("netft_can", 4, 16, fuzz::can);
+    hammer("netft_can", 4, 16, fuzz::can, |b| {
+        let (Some(base), Some(id), Some(data)) = (b.get(0..2), b.get(2..6), b.get(6..)) else {
+            return false;
+        };
+        let base = u32::from(u16::from_le_bytes([base[0], base[1]]) & 0x7FF);
+        let id = u32::from_le_bytes([id[0], id[1], id[2], id[3]]);
+        CanFrame::new(id, data).is_ok_and(|f| CanMessage::decode(base, &f).is_ok())
+    });
 }
 
 #[test]
