@@ -37,6 +37,11 @@ fn bench_transport(c: &mut Criterion) {
     c.bench_function("nalgebra_svd_7x7", |b| {
         b.iter(|| black_box(&n).svd(true, true))
     });
+    c.bench_function("sawyer_kinematics", |b| {
+        b.iter(|| controllers::model::sawyer::kinematics(black_box(&q0)))
+    });
+    let j = controllers::model::sawyer::jacobian_base(&q0);
+    c.bench_function("pinv_sawyer_j_q0", |b| b.iter(|| pinv(black_box(&j), 1e-3)));
     c.bench_function("matmul_7x7", |b| b.iter(|| black_box(&n) * black_box(&n)));
 }
 

@@ -3,13 +3,12 @@
 //! using a tolerance to set to zero the very small singular values in order to avoid extremely
 //! large values for the commanded accelerations").
 //!
-//! The SVD is a one-sided (Hestenes) Jacobi SVD written for fixed-size nalgebra matrices: it works
-//! in place on a stack copy, allocates nothing, runs a bounded number of sweeps and is
-//! deterministic (same input bits, same output bits). One-sided Jacobi computes small singular
-//! values to high relative accuracy, which is what the tolerance test needs.
-//!
-//! For an `R x C` matrix the rotations are applied to the columns of `A` when `R >= C` and to the
-//! columns of `Aᵀ` otherwise, so the work scales with `min(R, C)²`.
+//! The SVD is a QR-preconditioned one-sided (Hestenes) Jacobi SVD written for fixed-size nalgebra
+//! matrices: a Householder QR of `A` (tall) or `Aᵀ` (wide) reduces the problem to the square
+//! triangular `R` of size `min(R, C)`, and the Jacobi rotations run on the columns of `Rᵀ`, which
+//! converges in fewer sweeps than on `A` itself. Everything is on the stack: no allocation, a
+//! bounded number of sweeps, deterministic (same input bits, same output bits). Jacobi computes
+//! small singular values to high relative accuracy, which is what the tolerance test needs.
 
 use nalgebra::SMatrix;
 
@@ -45,35 +44,101 @@ pub fn pinv_with_rank<const R: usize, const C: usize>(
     tolerance: f64,
 ) -> Pinv<R, C> {
     if R >= C {
-        // A = B Vᵀ with B = A V having orthogonal columns b_j = s_j u_j.
-        // A† = V diag(1/s_j²) Bᵀ over the kept j.
-        let mut b = *a;
-        let v = jacobi_columns(&mut b);
-        let mut out = SMatrix::<f64, C, R>::zeros();
-        let mut rank = 0;
-        for j in 0..C {
-            let s2 = b.column(j).norm_squared();
-            if s2.sqrt() > tolerance {
-                rank += 1;
-                out += (v.column(j) / s2) * b.column(j).transpose();
-            }
+        // A = Q R_A, so A† = R_A† Qᵀ = (Q (R_Aᵀ)†)ᵀ.
+        let (z, rank) = q_times_pinv_of_rt(a, tolerance);
+        Pinv {
+            matrix: z.transpose(),
+            rank,
         }
-        Pinv { matrix: out, rank }
     } else {
-        // Aᵀ = B Vᵀ, so A† = ((Aᵀ)†)ᵀ = B diag(1/s_j²) Vᵀ.
-        let mut b = a.transpose();
-        let v = jacobi_columns(&mut b);
-        let mut out = SMatrix::<f64, C, R>::zeros();
-        let mut rank = 0;
-        for j in 0..R {
-            let s2 = b.column(j).norm_squared();
-            if s2.sqrt() > tolerance {
-                rank += 1;
-                out += (b.column(j) / s2) * v.column(j).transpose();
+        // Aᵀ = Q R_A, so A = R_Aᵀ Qᵀ and A† = Q (R_Aᵀ)†.
+        let (z, rank) = q_times_pinv_of_rt(&a.transpose(), tolerance);
+        Pinv { matrix: z, rank }
+    }
+}
+
+/// For `x` (`M x N`, `M ≥ N`) with thin QR `x = Q R`: returns `Q (Rᵀ)†` and the rank.
+///
+/// Householder QR first, then the one-sided Jacobi SVD of the lower-triangular `L = Rᵀ`
+/// (`L V = B`, `L† = V diag(1/s²) Bᵀ`): Jacobi on `Rᵀ` needs markedly fewer sweeps than on `x`
+/// itself (Drmač & Veselić), on `N`-long instead of `M`-long columns.
+fn q_times_pinv_of_rt<const M: usize, const N: usize>(
+    x: &SMatrix<f64, M, N>,
+    tolerance: f64,
+) -> (SMatrix<f64, M, N>, usize) {
+    // Householder QR in place: column k of `hv` is the unit reflector v_k (H_k = I − 2 v_k v_kᵀ).
+    let mut r = *x;
+    let mut hv = SMatrix::<f64, M, N>::zeros();
+    for k in 0..N {
+        let mut norm2 = 0.0;
+        for i in k..M {
+            norm2 += r[(i, k)] * r[(i, k)];
+        }
+        let norm = norm2.sqrt();
+        if norm == 0.0 || !norm.is_finite() {
+            continue;
+        }
+        let alpha = if r[(k, k)] > 0.0 { -norm } else { norm };
+        // v = x − α e₁, ‖v‖² = 2‖x‖² − 2 α x₀ = 2 (norm² − α x₀)
+        let vnorm2 = 2.0 * (norm2 - alpha * r[(k, k)]);
+        if vnorm2 <= 0.0 {
+            continue;
+        }
+        let scale = 1.0 / vnorm2.sqrt();
+        hv[(k, k)] = (r[(k, k)] - alpha) * scale;
+        for i in (k + 1)..M {
+            hv[(i, k)] = r[(i, k)] * scale;
+        }
+        // Apply H_k to the remaining columns.
+        r[(k, k)] = alpha;
+        for i in (k + 1)..M {
+            r[(i, k)] = 0.0;
+        }
+        for j in (k + 1)..N {
+            let mut dot = 0.0;
+            for i in k..M {
+                dot += hv[(i, k)] * r[(i, j)];
+            }
+            let d2 = 2.0 * dot;
+            for i in k..M {
+                r[(i, j)] -= d2 * hv[(i, k)];
             }
         }
-        Pinv { matrix: out, rank }
     }
+    // L = Rᵀ (N x N lower triangular).
+    let mut b = SMatrix::<f64, N, N>::from_fn(|i, j| if i >= j { r[(j, i)] } else { 0.0 });
+    let v = jacobi_columns(&mut b);
+    // Z = [L†; 0] (M x N), L† = V diag(1/s²) Bᵀ over the kept singular values.
+    let mut z = SMatrix::<f64, M, N>::zeros();
+    let mut rank = 0;
+    for j in 0..N {
+        let s2 = b.column(j).norm_squared();
+        if s2.sqrt() > tolerance {
+            rank += 1;
+            for col in 0..N {
+                let bj = b[(col, j)] / s2;
+                for row in 0..N {
+                    z[(row, col)] += v[(row, j)] * bj;
+                }
+            }
+        }
+    }
+    // Z ← H_0 ⋯ H_{N−1} Z = Q [L†; 0].
+    for k in (0..N).rev() {
+        for col in 0..N {
+            let mut dot = 0.0;
+            for i in k..M {
+                dot += hv[(i, k)] * z[(i, col)];
+            }
+            if dot != 0.0 {
+                let d2 = 2.0 * dot;
+                for i in k..M {
+                    z[(i, col)] -= d2 * hv[(i, k)];
+                }
+            }
+        }
+    }
+    (z, rank)
 }
 
 /// Singular values of `a`, in decreasing order, padded with zeros to `C` entries when `R < C`
