@@ -1,4 +1,5 @@
 //! The bridge's library: everything the `bridge` binary does, so that tests can call it.
 
 pub mod decode;
+pub mod model_cmd;
 pub mod sim_cmd;

@@ -343,6 +343,23 @@ impl Panda {
         (t.to_isometry(), chain::jacobian_of_point(&f, &t.p))
     }
 
+    /// Pose, base-axes Jacobian and own-axes Jacobian of an arbitrary end-effector frame given
+    /// by its pose in the flange frame (libfranka's `F_T_EE`, e.g. a custom tool).
+    pub fn tool_kinematics(
+        &self,
+        q: &Joints,
+        flange_to_tool: &Isometry3<f64>,
+    ) -> (Isometry3<f64>, Jacobian, Jacobian) {
+        let (f, flange) = self.frame_xf(q, Frame::Flange);
+        let tool = flange.mul(&Xf {
+            r: flange_to_tool.rotation.to_rotation_matrix().into_inner(),
+            p: flange_to_tool.translation.vector,
+        });
+        let jb = chain::jacobian_of_point(&f, &tool.p);
+        let jt = chain::jacobian_in_frame(&jb, &tool.r);
+        (tool.to_isometry(), jb, jt)
+    }
+
     /// Joint-space inertia matrix M(q) (composite rigid body algorithm), symmetric positive
     /// definite.
     pub fn mass_matrix(&self, q: &Joints) -> JointMatrix {
@@ -359,6 +376,31 @@ impl Panda {
     pub fn coriolis(&self, q: &Joints, dq: &Joints) -> Joints {
         let z = Joints::zeros();
         chain::rnea(&self.chain, &self.bodies, q, dq, &z, &Vector3::zeros())
+    }
+
+    /// C(q, dq)·v for the Christoffel-symbol Coriolis matrix (the factorisation for which
+    /// Ṁ − 2C is skew-symmetric), with C(q, dq)·dq = [`Panda::coriolis`].
+    ///
+    /// The Coriolis vector c(q, dq) is a quadratic form in dq whose symmetric coefficients are
+    /// the Christoffel symbols Γ_ijk, so polarisation gives the bilinear form exactly:
+    /// C(q, dq)·v = Σ_jk Γ_ijk dq_k v_j = ½·(c(dq + v) − c(dq) − c(v)). Three RNEA passes.
+    pub fn coriolis_product(&self, q: &Joints, dq: &Joints, v: &Joints) -> Joints {
+        (self.coriolis(q, &(dq + v)) - self.coriolis(q, dq) - self.coriolis(q, v)) * 0.5
+    }
+
+    /// The Christoffel-symbol Coriolis matrix C(q, dq): C(q, dq)·dq = [`Panda::coriolis`] and
+    /// Ṁ − 2C is skew-symmetric. 15 RNEA passes; prefer [`Panda::coriolis_product`] when only
+    /// C·v is needed.
+    pub fn coriolis_matrix(&self, q: &Joints, dq: &Joints) -> JointMatrix {
+        let c_dq = self.coriolis(q, dq);
+        let mut m = JointMatrix::zeros();
+        for j in 0..7 {
+            let mut e = Joints::zeros();
+            e[j] = 1.0;
+            let col = (self.coriolis(q, &(dq + e)) - c_dq - self.coriolis(q, &e)) * 0.5;
+            m.set_column(j, &col);
+        }
+        m
     }
 
     /// Full inverse dynamics τ = M(q)·ddq + C(q, dq)·dq + g(q) (recursive Newton–Euler).
