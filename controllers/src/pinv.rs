@@ -44,32 +44,62 @@ pub fn pinv_with_rank<const R: usize, const C: usize>(
     tolerance: f64,
 ) -> Pinv<R, C> {
     if R >= C {
-        // A = Q R_A, so A† = R_A† Qᵀ = (Q (R_Aᵀ)†)ᵀ.
-        let (z, rank) = q_times_pinv_of_rt(a, tolerance);
-        Pinv {
-            matrix: z.transpose(),
-            rank,
+        // A P = Q R_A, so (A P)† = Pᵀ A† = (Q (R_Aᵀ)†)ᵀ and A† = P zᵀ: row i of zᵀ is row
+        // perm[i] of A†.
+        let (z, perm, rank) = q_times_pinv_of_rt(a, tolerance);
+        let mut matrix = SMatrix::<f64, C, R>::zeros();
+        for (i, &pi) in perm.iter().enumerate() {
+            for j in 0..R {
+                matrix[(pi, j)] = z[(j, i)];
+            }
         }
+        Pinv { matrix, rank }
     } else {
-        // Aᵀ = Q R_A, so A = R_Aᵀ Qᵀ and A† = Q (R_Aᵀ)†.
-        let (z, rank) = q_times_pinv_of_rt(&a.transpose(), tolerance);
-        Pinv { matrix: z, rank }
+        // Aᵀ P = Q R_A, so A = P R_Aᵀ Qᵀ and A† = Q (R_Aᵀ)† Pᵀ = z Pᵀ: column i of z is column
+        // perm[i] of A†.
+        let (z, perm, rank) = q_times_pinv_of_rt(&a.transpose(), tolerance);
+        let mut matrix = SMatrix::<f64, C, R>::zeros();
+        for (i, &pi) in perm.iter().enumerate() {
+            for j in 0..C {
+                matrix[(j, pi)] = z[(j, i)];
+            }
+        }
+        Pinv { matrix, rank }
     }
 }
 
-/// For `x` (`M x N`, `M ≥ N`) with thin QR `x = Q R`: returns `Q (Rᵀ)†` and the rank.
+/// For `x` (`M x N`, `M ≥ N`) with column-pivoted thin QR `x P = Q R`: returns `Q (Rᵀ)†`, the
+/// permutation (`perm[i]` = original column of pivoted column `i`) and the rank.
 ///
-/// Householder QR first, then the one-sided Jacobi SVD of the lower-triangular `L = Rᵀ`
+/// Householder QR with column pivoting first, then the one-sided Jacobi SVD of the lower-triangular `L = Rᵀ`
 /// (`L V = B`, `L† = V diag(1/s²) Bᵀ`): Jacobi on `Rᵀ` needs markedly fewer sweeps than on `x`
 /// itself (Drmač & Veselić), on `N`-long instead of `M`-long columns.
 fn q_times_pinv_of_rt<const M: usize, const N: usize>(
     x: &SMatrix<f64, M, N>,
     tolerance: f64,
-) -> (SMatrix<f64, M, N>, usize) {
+) -> (SMatrix<f64, M, N>, [usize; N], usize) {
     // Householder QR in place: column k of `hv` is the unit reflector v_k (H_k = I − 2 v_k v_kᵀ).
     let mut r = *x;
     let mut hv = SMatrix::<f64, M, N>::zeros();
+    let mut perm: [usize; N] = core::array::from_fn(|i| i);
     for k in 0..N {
+        // Pivot: bring the remaining column of largest norm to position k (first one on ties).
+        let mut best = k;
+        let mut best_norm = -1.0;
+        for j in k..N {
+            let mut n2 = 0.0;
+            for i in k..M {
+                n2 += r[(i, j)] * r[(i, j)];
+            }
+            if n2 > best_norm {
+                best_norm = n2;
+                best = j;
+            }
+        }
+        if best != k {
+            r.swap_columns(k, best);
+            perm.swap(k, best);
+        }
         let mut norm2 = 0.0;
         for i in k..M {
             norm2 += r[(i, k)] * r[(i, k)];
@@ -138,7 +168,7 @@ fn q_times_pinv_of_rt<const M: usize, const N: usize>(
             }
         }
     }
-    (z, rank)
+    (z, perm, rank)
 }
 
 /// Singular values of `a`, in decreasing order, padded with zeros to `C` entries when `R < C`

@@ -60,6 +60,14 @@ impl<const N: usize> TaskPriority<N> {
     ) -> LevelResult<N> {
         let an = a * self.null_space; // A_i N_{i-1}
         let p = pinv_with_rank(&an, self.tolerance); // (A_i N_{i-1})†
+        if p.rank == 0 {
+            // (A_i N_{i-1})† = 0 exactly: no contribution and N_i = N_{i-1} (e.g. every
+            // constraint of a one-side SMC level inactive).
+            return LevelResult {
+                contribution: SVector::zeros(),
+                rank: 0,
+            };
+        }
         let contribution = p.matrix * (b - a * self.solution); // eq. (6)
         self.solution += contribution;
         // eq. (7): N_i = N_{i-1} (I − (A_i N_{i-1})† (A_i N_{i-1}))
