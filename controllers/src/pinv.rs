@@ -218,6 +218,9 @@ fn jacobi_columns<const M: usize, const N: usize>(
     let vs = v.as_mut_slice();
     for _sweep in 0..MAX_SWEEPS {
         let mut rotated = false;
+        for (j, n) in norms.iter_mut().enumerate() {
+            *n = bs[j * M..(j + 1) * M].iter().map(|x| x * x).sum();
+        }
         for p in 0..N {
             for q in (p + 1)..N {
                 let (alpha, beta) = (norms[p], norms[q]);
@@ -249,8 +252,10 @@ fn jacobi_columns<const M: usize, const N: usize>(
                     *x = c * bp - s * bq;
                     *y = s * bp + c * bq;
                 }
-                norms[p] = cp.iter().map(|x| x * x).sum();
-                norms[q] = cq.iter().map(|x| x * x).sum();
+                // Rotated squared norms (Hestenes): ‖b_p‖² − tγ, ‖b_q‖² + tγ; refreshed exactly
+                // at the start of each sweep.
+                norms[p] = alpha - t * gamma;
+                norms[q] = beta + t * gamma;
                 let (vhead, vtail) = vs.split_at_mut(q * N);
                 let vp = &mut vhead[p * N..(p + 1) * N];
                 let vq = &mut vtail[..N];
