@@ -356,3 +356,24 @@ fn deterministic_bit_for_bit_and_serde_round_trip() {
     assert_eq!(p, TransportParams::default(), "serde defaults are §8.2");
     assert!((p.q0[6] - 190.22_f64.to_radians()).abs() < 1e-15);
 }
+
+#[test]
+fn pose_angles_and_rates_agree_with_the_model_rpy_jacobian() {
+    // Independent cross-check of pseudo-code lines 2–3 against `model::rpy_jacobian`.
+    let q = Joints::from([0.3, -0.8, 0.5, 1.5, -0.7, 1.0, 0.5]);
+    let dq = Joints::from([0.1, -0.2, 0.3, 0.05, -0.1, 0.2, 0.4]);
+    let out = TransportController::new(TransportParams::default()).step(&input(q, dq, [0.0; 6]));
+    let (pose, jb, _) = sawyer::kinematics(&q);
+    let rpy = controllers::model::rpy_from_rotation(pose.rotation.to_rotation_matrix().matrix());
+    let ja = controllers::model::rpy_jacobian(&jb, &rpy).unwrap();
+    let rate = ja * dq;
+    for i in 0..3 {
+        assert!((out.diagnostics.rpy[i] - rpy[i]).abs() < 1e-12);
+    }
+    for i in 0..6 {
+        assert!(
+            (out.diagnostics.pose_rate[i] - rate[i]).abs() < 1e-12,
+            "row {i}"
+        );
+    }
+}
