@@ -3,13 +3,12 @@
 //! using a tolerance to set to zero the very small singular values in order to avoid extremely
 //! large values for the commanded accelerations").
 //!
-//! The SVD is a one-sided (Hestenes) Jacobi SVD written for fixed-size nalgebra matrices: it works
-//! in place on a stack copy, allocates nothing, runs a bounded number of sweeps and is
-//! deterministic (same input bits, same output bits). One-sided Jacobi computes small singular
-//! values to high relative accuracy, which is what the tolerance test needs.
-//!
-//! For an `R x C` matrix the rotations are applied to the columns of `A` when `R >= C` and to the
-//! columns of `Aᵀ` otherwise, so the work scales with `min(R, C)²`.
+//! The SVD is a QR-preconditioned one-sided (Hestenes) Jacobi SVD written for fixed-size nalgebra
+//! matrices: a Householder QR of `A` (tall) or `Aᵀ` (wide) reduces the problem to the square
+//! triangular `R` of size `min(R, C)`, and the Jacobi rotations run on the columns of `Rᵀ`, which
+//! converges in fewer sweeps than on `A` itself. Everything is on the stack: no allocation, a
+//! bounded number of sweeps, deterministic (same input bits, same output bits). Jacobi computes
+//! small singular values to high relative accuracy, which is what the tolerance test needs.
 
 use nalgebra::SMatrix;
 
@@ -45,35 +44,131 @@ pub fn pinv_with_rank<const R: usize, const C: usize>(
     tolerance: f64,
 ) -> Pinv<R, C> {
     if R >= C {
-        // A = B Vᵀ with B = A V having orthogonal columns b_j = s_j u_j.
-        // A† = V diag(1/s_j²) Bᵀ over the kept j.
-        let mut b = *a;
-        let v = jacobi_columns(&mut b);
-        let mut out = SMatrix::<f64, C, R>::zeros();
-        let mut rank = 0;
-        for j in 0..C {
-            let s2 = b.column(j).norm_squared();
-            if s2.sqrt() > tolerance {
-                rank += 1;
-                out += (v.column(j) / s2) * b.column(j).transpose();
+        // A P = Q R_A, so (A P)† = Pᵀ A† = (Q (R_Aᵀ)†)ᵀ and A† = P zᵀ: row i of zᵀ is row
+        // perm[i] of A†.
+        let (z, perm, rank) = q_times_pinv_of_rt(a, tolerance);
+        let mut matrix = SMatrix::<f64, C, R>::zeros();
+        for (i, &pi) in perm.iter().enumerate() {
+            for j in 0..R {
+                matrix[(pi, j)] = z[(j, i)];
             }
         }
-        Pinv { matrix: out, rank }
+        Pinv { matrix, rank }
     } else {
-        // Aᵀ = B Vᵀ, so A† = ((Aᵀ)†)ᵀ = B diag(1/s_j²) Vᵀ.
-        let mut b = a.transpose();
-        let v = jacobi_columns(&mut b);
-        let mut out = SMatrix::<f64, C, R>::zeros();
-        let mut rank = 0;
-        for j in 0..R {
-            let s2 = b.column(j).norm_squared();
-            if s2.sqrt() > tolerance {
-                rank += 1;
-                out += (b.column(j) / s2) * v.column(j).transpose();
+        // Aᵀ P = Q R_A, so A = P R_Aᵀ Qᵀ and A† = Q (R_Aᵀ)† Pᵀ = z Pᵀ: column i of z is column
+        // perm[i] of A†.
+        let (z, perm, rank) = q_times_pinv_of_rt(&a.transpose(), tolerance);
+        let mut matrix = SMatrix::<f64, C, R>::zeros();
+        for (i, &pi) in perm.iter().enumerate() {
+            for j in 0..C {
+                matrix[(j, pi)] = z[(j, i)];
             }
         }
-        Pinv { matrix: out, rank }
+        Pinv { matrix, rank }
     }
+}
+
+/// For `x` (`M x N`, `M ≥ N`) with column-pivoted thin QR `x P = Q R`: returns `Q (Rᵀ)†`, the
+/// permutation (`perm[i]` = original column of pivoted column `i`) and the rank.
+///
+/// Householder QR with column pivoting first, then the one-sided Jacobi SVD of the lower-triangular `L = Rᵀ`
+/// (`L V = B`, `L† = V diag(1/s²) Bᵀ`): Jacobi on `Rᵀ` needs markedly fewer sweeps than on `x`
+/// itself (Drmač & Veselić), on `N`-long instead of `M`-long columns.
+fn q_times_pinv_of_rt<const M: usize, const N: usize>(
+    x: &SMatrix<f64, M, N>,
+    tolerance: f64,
+) -> (SMatrix<f64, M, N>, [usize; N], usize) {
+    // Householder QR in place: column k of `hv` is the unit reflector v_k (H_k = I − 2 v_k v_kᵀ).
+    let mut r = *x;
+    let mut hv = SMatrix::<f64, M, N>::zeros();
+    let mut perm: [usize; N] = core::array::from_fn(|i| i);
+    for k in 0..N {
+        // Pivot: bring the remaining column of largest norm to position k (first one on ties).
+        let mut best = k;
+        let mut best_norm = -1.0;
+        for j in k..N {
+            let mut n2 = 0.0;
+            for i in k..M {
+                n2 += r[(i, j)] * r[(i, j)];
+            }
+            if n2 > best_norm {
+                best_norm = n2;
+                best = j;
+            }
+        }
+        if best != k {
+            r.swap_columns(k, best);
+            perm.swap(k, best);
+        }
+        let mut norm2 = 0.0;
+        for i in k..M {
+            norm2 += r[(i, k)] * r[(i, k)];
+        }
+        let norm = norm2.sqrt();
+        if norm == 0.0 || !norm.is_finite() {
+            continue;
+        }
+        let alpha = if r[(k, k)] > 0.0 { -norm } else { norm };
+        // v = x − α e₁, ‖v‖² = 2‖x‖² − 2 α x₀ = 2 (norm² − α x₀)
+        let vnorm2 = 2.0 * (norm2 - alpha * r[(k, k)]);
+        if vnorm2 <= 0.0 {
+            continue;
+        }
+        let scale = 1.0 / vnorm2.sqrt();
+        hv[(k, k)] = (r[(k, k)] - alpha) * scale;
+        for i in (k + 1)..M {
+            hv[(i, k)] = r[(i, k)] * scale;
+        }
+        // Apply H_k to the remaining columns.
+        r[(k, k)] = alpha;
+        for i in (k + 1)..M {
+            r[(i, k)] = 0.0;
+        }
+        for j in (k + 1)..N {
+            let mut dot = 0.0;
+            for i in k..M {
+                dot += hv[(i, k)] * r[(i, j)];
+            }
+            let d2 = 2.0 * dot;
+            for i in k..M {
+                r[(i, j)] -= d2 * hv[(i, k)];
+            }
+        }
+    }
+    // L = Rᵀ (N x N lower triangular).
+    let mut b = SMatrix::<f64, N, N>::from_fn(|i, j| if i >= j { r[(j, i)] } else { 0.0 });
+    let v = jacobi_columns(&mut b);
+    // Z = [L†; 0] (M x N), L† = V diag(1/s²) Bᵀ over the kept singular values.
+    let mut z = SMatrix::<f64, M, N>::zeros();
+    let mut rank = 0;
+    for j in 0..N {
+        let s2 = b.column(j).norm_squared();
+        if s2.sqrt() > tolerance {
+            rank += 1;
+            for col in 0..N {
+                let bj = b[(col, j)] / s2;
+                for row in 0..N {
+                    z[(row, col)] += v[(row, j)] * bj;
+                }
+            }
+        }
+    }
+    // Z ← H_0 ⋯ H_{N−1} Z = Q [L†; 0].
+    for k in (0..N).rev() {
+        for col in 0..N {
+            let mut dot = 0.0;
+            for i in k..M {
+                dot += hv[(i, k)] * z[(i, col)];
+            }
+            if dot != 0.0 {
+                let d2 = 2.0 * dot;
+                for i in k..M {
+                    z[(i, col)] -= d2 * hv[(i, k)];
+                }
+            }
+        }
+    }
+    (z, perm, rank)
 }
 
 /// Singular values of `a`, in decreasing order, padded with zeros to `C` entries when `R < C`
@@ -123,6 +218,9 @@ fn jacobi_columns<const M: usize, const N: usize>(
     let vs = v.as_mut_slice();
     for _sweep in 0..MAX_SWEEPS {
         let mut rotated = false;
+        for (j, n) in norms.iter_mut().enumerate() {
+            *n = bs[j * M..(j + 1) * M].iter().map(|x| x * x).sum();
+        }
         for p in 0..N {
             for q in (p + 1)..N {
                 let (alpha, beta) = (norms[p], norms[q]);
@@ -154,8 +252,10 @@ fn jacobi_columns<const M: usize, const N: usize>(
                     *x = c * bp - s * bq;
                     *y = s * bp + c * bq;
                 }
-                norms[p] = cp.iter().map(|x| x * x).sum();
-                norms[q] = cq.iter().map(|x| x * x).sum();
+                // Rotated squared norms (Hestenes): ‖b_p‖² − tγ, ‖b_q‖² + tγ; refreshed exactly
+                // at the start of each sweep.
+                norms[p] = alpha - t * gamma;
+                norms[q] = beta + t * gamma;
                 let (vhead, vtail) = vs.split_at_mut(q * N);
                 let vp = &mut vhead[p * N..(p + 1) * N];
                 let vq = &mut vtail[..N];
