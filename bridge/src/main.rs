@@ -35,6 +35,11 @@ enum Command {
         #[arg(long, value_parser = parse_u32)]
         can_id: Option<u32>,
     },
+    /// Run a device emulator until Ctrl-C.
+    Emulate {
+        #[command(subcommand)]
+        target: bridge::emulate_cmd::EmulateTarget,
+    },
 }
 
 fn parse_u32(s: &str) -> Result<u32, String> {
@@ -88,6 +93,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 },
             )?;
             println!("{}", serde_json::to_string_pretty(&value)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Emulate { target } => {
+            bridge::emulate_cmd::run(target)?;
             Ok(ExitCode::SUCCESS)
         }
     }

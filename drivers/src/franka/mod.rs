@@ -7,8 +7,14 @@
 //!   real-time thread.
 //! - [`gripper_client::Gripper`] and [`gripper_server::GripperServer`]: the hand on TCP 1338.
 
+pub mod emulator;
 pub mod faults;
+pub mod gripper_server;
 pub mod gripper_sim;
 pub mod physics;
 pub mod rate_limit;
+pub mod robot_core;
+pub mod tcp;
 pub mod urdf;
+
+pub use emulator::{AcceptVersion, Emulator, EmulatorConfig, EmulatorHandle, EmulatorStats};

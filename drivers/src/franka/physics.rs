@@ -20,6 +20,8 @@ pub const Q_MIN: Joints = [
 ];
 /// Panda joint velocity limits, rad/s.
 pub const DQ_MAX: Joints = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];
+/// Panda joint acceleration limits, rad/s².
+pub const DDQ_MAX: Joints = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
 /// Panda joint torque limits, Nm.
 pub const TAU_MAX: Joints = [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0];
 /// Torque-rate limit enforced by the robot, Nm/s (same for every joint).

@@ -4,11 +4,16 @@
 //! Joint origins follow from the modified DH convention: the fixed part of link transform i is
 //! Rot_x(α_{i−1}) · Trans_x(a_{i−1}) · Trans_z(d_i), i.e. `xyz = (a, −sin α · d, cos α · d)` and
 //! `rpy = (α, 0, 0)`, with the joint rotating about its local z.
+//!
+//! libfranka >= 0.18 requires a `<position_based_velocity_limits velocity_offset deceleration_limit>`
+//! element in every arm joint (it derives position-dependent velocity limits
+//! v ≤ −offset + sqrt(2·decel·(q_max − q))). Franka's values are not public; we use offset 0 and
+//! the joint's acceleration limit ddq_max as the deceleration.
 
 use std::fmt::Write as _;
 
 use super::physics::{
-    DH, DQ_MAX, FLANGE_D, JOINTS, LINK_COM, LINK_INERTIA, LINK_MASS, Q_MAX, Q_MIN, TAU_MAX,
+    DDQ_MAX, DH, DQ_MAX, FLANGE_D, JOINTS, LINK_COM, LINK_INERTIA, LINK_MASS, Q_MAX, Q_MIN, TAU_MAX,
 };
 
 /// The generated URDF text (robot name `panda`, links `panda_link0..8`, joints `panda_joint1..7`).
@@ -39,7 +44,7 @@ pub fn panda_urdf() -> String {
         let (sa, ca) = alpha.sin_cos();
         let _ = writeln!(
             s,
-            "  <joint name=\"panda_joint{n}\" type=\"revolute\">\n    <parent link=\"panda_link{i}\"/>\n    <child link=\"panda_link{n}\"/>\n    <origin xyz=\"{} {} {}\" rpy=\"{} 0 0\"/>\n    <axis xyz=\"0 0 1\"/>\n    <limit lower=\"{}\" upper=\"{}\" effort=\"{}\" velocity=\"{}\"/>\n  </joint>",
+            "  <joint name=\"panda_joint{n}\" type=\"revolute\">\n    <parent link=\"panda_link{i}\"/>\n    <child link=\"panda_link{n}\"/>\n    <origin xyz=\"{} {} {}\" rpy=\"{} 0 0\"/>\n    <axis xyz=\"0 0 1\"/>\n    <limit lower=\"{}\" upper=\"{}\" effort=\"{}\" velocity=\"{}\"/>\n    <position_based_velocity_limits velocity_offset=\"0\" deceleration_limit=\"{}\"/>\n  </joint>",
             a,
             clean(-sa * d),
             clean(ca * d),
@@ -47,7 +52,8 @@ pub fn panda_urdf() -> String {
             Q_MIN[i],
             Q_MAX[i],
             TAU_MAX[i],
-            DQ_MAX[i]
+            DQ_MAX[i],
+            DDQ_MAX[i]
         );
     }
     s.push_str("  <link name=\"panda_link8\"/>\n");

@@ -24,7 +24,7 @@ def main() -> int:
     out = {"peer": "panda-python", "libfranka": "0.9.2"}
     robot = lf.Robot(a.host)
     s = robot.read_once()
-    out["first_state"] = {"robot_mode": str(s.robot_mode), "O_ddP_O": list(s.O_ddP_O)}
+    out["first_state"] = {"robot_mode": str(s.robot_mode), "q": list(s.q), "time_ms": s.time.to_msec()}
     n = [0]
 
     def cb(state, period):

@@ -1,0 +1,656 @@
+//! The robot side of FCI: a TCP server on port 1337 (one client at a time) and, per
+//! connection, a dedicated 1 kHz thread that streams `RobotState` over UDP and receives
+//! `RobotCommand`s on the same socket. The wire format (v5 or v10) is chosen per connection
+//! from `Connect.version`. Optional seeded fault injection on the state stream.
+
+use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant};
+
+use protocol::fci::{
+    CommandKind, ConnectRequest, ConnectResponse, ConnectStatus, DEFAULT_MAX_MESSAGE,
+    GetRobotModelResponse, GetRobotModelStatus, Header, LoadModelLibraryResponse,
+    LoadModelLibraryStatus, Request, Response, RobotCommand, RobotState, STATE_MAX_SIZE, Version,
+};
+use tokio::io::AsyncWriteExt;
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::mpsc as tmpsc;
+
+use super::faults::{FaultConfig, FaultInjector, Verdict};
+use super::gripper_server::{GripperServer, GripperServerConfig};
+use super::physics::{FrankaPhysics, Joints, Q_READY, SimpleJointPhysics};
+use super::robot_core::{MotionCounters, RobotCore};
+use super::tcp::{MessageReader, ReadError};
+use super::urdf::panda_urdf;
+
+/// Which research-interface versions the emulator accepts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum AcceptVersion {
+    /// Only v5 (Panda, libfranka 0.9.x).
+    V5,
+    /// Only v10 (FR3, libfranka >= 0.18).
+    V10,
+    /// v5 or v10, whichever the client asks for.
+    Any,
+}
+
+impl AcceptVersion {
+    /// The version to put in a rejection: the robot's own.
+    fn own(self) -> u16 {
+        match self {
+            Self::V5 => 5,
+            Self::V10 | Self::Any => 10,
+        }
+    }
+
+    fn accepts(self, v: u16) -> Option<Version> {
+        match (self, v) {
+            (Self::V5 | Self::Any, 5) => Some(Version::V5),
+            (Self::V10 | Self::Any, 10) => Some(Version::V10),
+            _ => None,
+        }
+    }
+}
+
+impl std::str::FromStr for AcceptVersion {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "5" => Ok(Self::V5),
+            "10" => Ok(Self::V10),
+            "any" => Ok(Self::Any),
+            other => Err(format!("version must be 5, 10 or any, got {other:?}")),
+        }
+    }
+}
+
+/// Builds the physics of each new connection.
+pub type PhysicsFactory = Arc<dyn Fn() -> Box<dyn FrankaPhysics> + Send + Sync>;
+
+/// Emulator settings.
+#[derive(Clone)]
+pub struct EmulatorConfig {
+    /// Address to bind TCP (and the UDP state socket) to.
+    pub bind: IpAddr,
+    /// TCP port (default 1337; 0 picks a free one).
+    pub port: u16,
+    /// Accepted versions.
+    pub accept: AcceptVersion,
+    /// Fault injection on the state stream.
+    pub faults: FaultConfig,
+    /// Start pose of the arm for each connection.
+    pub initial_q: Joints,
+    /// Builds the physics; default [`SimpleJointPhysics`].
+    pub physics: PhysicsFactory,
+    /// Also run the gripper server (TCP `gripper.port`, default 1338).
+    pub gripper: Option<GripperServerConfig>,
+    /// How long to wait for Connect after a TCP accept.
+    pub connect_timeout: Duration,
+}
+
+impl std::fmt::Debug for EmulatorConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EmulatorConfig")
+            .field("bind", &self.bind)
+            .field("port", &self.port)
+            .field("accept", &self.accept)
+            .field("faults", &self.faults)
+            .field("gripper", &self.gripper)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Default for EmulatorConfig {
+    fn default() -> Self {
+        Self {
+            bind: IpAddr::V4(Ipv4Addr::LOCALHOST),
+            port: protocol::fci::TCP_PORT,
+            accept: AcceptVersion::Any,
+            faults: FaultConfig::default(),
+            initial_q: Q_READY,
+            physics: Arc::new(|| Box::new(SimpleJointPhysics::new(Q_READY))),
+            gripper: None,
+            connect_timeout: Duration::from_secs(5),
+        }
+    }
+}
+
+/// Counters shared between the emulator's threads and its owner.
+#[derive(Debug, Default)]
+pub struct EmulatorStats {
+    /// Connections accepted (Connect succeeded).
+    pub connections: AtomicU64,
+    /// Connections refused (wrong version, busy, bad Connect).
+    pub rejected: AtomicU64,
+    /// Connections closed because of protocol errors on TCP.
+    pub protocol_errors: AtomicU64,
+    /// State datagrams sent (duplicates counted once).
+    pub states_sent: AtomicU64,
+    /// State datagrams dropped by fault injection.
+    pub states_dropped: AtomicU64,
+    /// Commands that answered the previous state in time.
+    pub commands_received: AtomicU64,
+    /// Commands that were stale (answered an older state) or undecodable.
+    pub commands_stale: AtomicU64,
+    /// Cycles in motion without a usable command.
+    pub commands_missed: AtomicU64,
+    /// Motions started, finished with Success, and aborted by a reflex.
+    pub motions_started: AtomicU64,
+    /// Motions that finished with Success.
+    pub motions_finished: AtomicU64,
+    /// Motions aborted by a reflex.
+    pub reflexes: AtomicU64,
+    /// Ticks the emulator thread could not run on time and skipped (host stalls > 50 ms).
+    pub ticks_skipped: AtomicU64,
+    /// message_ids of dropped state datagrams (first 100 000).
+    pub dropped_ids: Mutex<Vec<u64>>,
+    /// Counters of the last motion.
+    pub last_motion: Mutex<MotionCounters>,
+    /// Names of the reflex_reason bits of the last abort.
+    pub last_reflex: Mutex<Vec<String>>,
+}
+
+impl EmulatorStats {
+    /// Number of dropped states with `first <= id <= last`.
+    pub fn dropped_between(&self, first: u64, last: u64) -> u64 {
+        self.dropped_ids
+            .lock()
+            .map(|v| v.iter().filter(|id| (first..=last).contains(*id)).count() as u64)
+            .unwrap_or(0)
+    }
+}
+
+/// A bound emulator, ready to [`Emulator::serve`].
+#[derive(Debug)]
+pub struct Emulator {
+    listener: TcpListener,
+    config: EmulatorConfig,
+    stats: Arc<EmulatorStats>,
+    gripper: Option<GripperServer>,
+}
+
+/// A running emulator on its own thread and runtime (for tests and tools).
+#[derive(Debug)]
+pub struct EmulatorHandle {
+    /// The TCP address clients connect to.
+    pub addr: SocketAddr,
+    /// The gripper's TCP address, if it runs.
+    pub gripper_addr: Option<SocketAddr>,
+    /// Shared counters.
+    pub stats: Arc<EmulatorStats>,
+    /// The gripper server's control handle, if it runs.
+    pub gripper: Option<super::gripper_server::GripperControl>,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl EmulatorHandle {
+    /// Stops the emulator and waits for its thread.
+    pub fn shutdown(mut self) {
+        self.stop();
+    }
+
+    fn stop(&mut self) {
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for EmulatorHandle {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+impl Emulator {
+    /// Binds the TCP listener (and the gripper's, if configured).
+    pub async fn bind(config: EmulatorConfig) -> std::io::Result<Self> {
+        config
+            .faults
+            .validate()
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+        let listener = TcpListener::bind((config.bind, config.port)).await?;
+        let gripper = match &config.gripper {
+            Some(g) => Some(GripperServer::bind(config.bind, g.clone()).await?),
+            None => None,
+        };
+        Ok(Self {
+            listener,
+            config,
+            stats: Arc::new(EmulatorStats::default()),
+            gripper,
+        })
+    }
+
+    /// The bound TCP address.
+    pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.listener.local_addr()
+    }
+
+    /// The shared counters.
+    pub fn stats(&self) -> Arc<EmulatorStats> {
+        self.stats.clone()
+    }
+
+    /// Starts the emulator on a new thread with its own tokio runtime.
+    pub fn start(config: EmulatorConfig) -> std::io::Result<EmulatorHandle> {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()?;
+        let emu = rt.block_on(Self::bind(config))?;
+        let addr = emu.local_addr()?;
+        let gripper_addr = emu.gripper.as_ref().map(|g| g.local_addr()).transpose()?;
+        let gripper = emu.gripper.as_ref().map(|g| g.control());
+        let stats = emu.stats();
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        let thread = std::thread::Builder::new()
+            .name("franka-emulator".into())
+            .spawn(move || {
+                rt.block_on(async move {
+                    tokio::select! {
+                        _ = emu.serve() => {}
+                        _ = rx => {}
+                    }
+                });
+                rt.shutdown_timeout(Duration::from_millis(200));
+            })?;
+        Ok(EmulatorHandle {
+            addr,
+            gripper_addr,
+            stats,
+            gripper,
+            shutdown: Some(tx),
+            thread: Some(thread),
+        })
+    }
+
+    /// Accepts clients forever, one at a time (a second concurrent client is closed at once).
+    pub async fn serve(self) {
+        let busy = Arc::new(AtomicBool::new(false));
+        if let Some(g) = self.gripper {
+            tokio::spawn(g.serve());
+        }
+        loop {
+            let (stream, peer) = match self.listener.accept().await {
+                Ok(x) => x,
+                Err(e) => {
+                    tracing::warn!("franka emulator: accept failed: {e}");
+                    tokio::time::sleep(Duration::from_millis(10)).await;
+                    continue;
+                }
+            };
+            if busy.swap(true, Ordering::AcqRel) {
+                tracing::warn!("franka emulator: refusing {peer}: a client is already connected");
+                self.stats.rejected.fetch_add(1, Ordering::Relaxed);
+                drop(stream);
+                continue;
+            }
+            let config = self.config.clone();
+            let stats = self.stats.clone();
+            let busy = busy.clone();
+            tokio::spawn(async move {
+                if let Err(e) = serve_connection(stream, peer, &config, &stats).await {
+                    tracing::info!("franka emulator: connection {peer} ended: {e}");
+                }
+                busy.store(false, Ordering::Release);
+            });
+        }
+    }
+}
+
+/// Binds and serves `config` on a new tokio runtime until Ctrl-C (for the `bridge` CLI).
+pub fn run_until_ctrl_c(config: EmulatorConfig) -> std::io::Result<()> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    rt.block_on(async {
+        let emu = Emulator::bind(config).await?;
+        tracing::info!("franka emulator listening on {}", emu.local_addr()?);
+        tokio::select! {
+            _ = emu.serve() => Ok(()),
+            r = tokio::signal::ctrl_c() => r,
+        }
+    })?;
+    rt.shutdown_timeout(Duration::from_millis(200));
+    Ok(())
+}
+
+/// Why a connection ended.
+#[derive(Debug, thiserror::Error)]
+pub enum ConnectionEnd {
+    /// Socket error or the client closed the connection.
+    #[error("i/o: {0}")]
+    Io(#[from] std::io::Error),
+    /// Undecodable bytes on TCP.
+    #[error("protocol: {0}")]
+    Protocol(#[from] protocol::fci::FciError),
+    /// Unframeable bytes or a socket error while reading.
+    #[error("{0}")]
+    Read(#[from] ReadError),
+    /// No Connect within the timeout.
+    #[error("no Connect within {0:?}")]
+    ConnectTimeout(Duration),
+    /// The client asked for a version this emulator does not accept.
+    #[error("rejected library version {0}")]
+    Rejected(u16),
+    /// Fault injection closed the connection.
+    #[error("connection reset by fault injection")]
+    Reset,
+}
+
+enum ToRt {
+    Request(u32, Request),
+}
+
+enum FromRt {
+    Response(u32, Response),
+    Reset,
+}
+
+/// Largest request the emulator accepts on TCP (a v10 Move is 125 B; SetCollisionBehavior 428 B).
+const MAX_REQUEST: usize = 4096;
+
+async fn serve_connection(
+    mut stream: TcpStream,
+    peer: SocketAddr,
+    config: &EmulatorConfig,
+    stats: &Arc<EmulatorStats>,
+) -> Result<(), ConnectionEnd> {
+    let _ = stream.set_nodelay(true);
+    let mut reader = MessageReader::<Header>::new(MAX_REQUEST.min(DEFAULT_MAX_MESSAGE));
+    let first = tokio::time::timeout(config.connect_timeout, reader.next(&mut stream))
+        .await
+        .map_err(|_| ConnectionEnd::ConnectTimeout(config.connect_timeout))?;
+    let Some((_, bytes)) = first? else {
+        return Ok(());
+    };
+    let (header, connect) = match ConnectRequest::decode_message(&bytes) {
+        Ok(x) => x,
+        Err(e) => {
+            stats.rejected.fetch_add(1, Ordering::Relaxed);
+            return Err(e.into());
+        }
+    };
+    let Some(version) = config.accept.accepts(connect.version) else {
+        stats.rejected.fetch_add(1, Ordering::Relaxed);
+        let reply = Response::Connect(ConnectResponse {
+            status: ConnectStatus::IncompatibleLibraryVersion,
+            version: config.accept.own(),
+        })
+        .to_vec(Version::V10, header.command_id)?;
+        stream.write_all(&reply).await?;
+        stream.flush().await?;
+        return Err(ConnectionEnd::Rejected(connect.version));
+    };
+    let udp = UdpSocket::bind((config.bind, 0))?;
+    udp.connect((peer.ip(), connect.udp_port))?;
+    udp.set_nonblocking(true)?;
+    let reply = Response::Connect(ConnectResponse {
+        status: ConnectStatus::Success,
+        version: connect.version,
+    })
+    .to_vec(version, header.command_id)?;
+    stream.write_all(&reply).await?;
+    stats.connections.fetch_add(1, Ordering::Relaxed);
+    tracing::info!(
+        "franka emulator: {peer} connected with v{}",
+        connect.version
+    );
+
+    let (to_rt, rt_rx) = mpsc::channel::<ToRt>();
+    let (rt_tx, mut from_rt) = tmpsc::unbounded_channel::<FromRt>();
+    let core = RobotCore::new(version, {
+        let mut p = (config.physics)();
+        p.reset(config.initial_q);
+        p
+    });
+    let faults = FaultInjector::new(config.faults.clone());
+    let rt_stats = stats.clone();
+    let rt = std::thread::Builder::new()
+        .name("franka-emu-1khz".into())
+        .spawn(move || rt_loop(core, udp, faults, rt_rx, rt_tx, rt_stats))?;
+
+    let result: Result<(), ConnectionEnd> = loop {
+        tokio::select! {
+            msg = reader.next(&mut stream) => {
+                let (h, bytes) = match msg {
+                    Ok(Some(x)) => x,
+                    Ok(None) => break Ok(()),
+                    Err(e) => {
+                        stats.protocol_errors.fetch_add(1, Ordering::Relaxed);
+                        break Err(ConnectionEnd::Read(e));
+                    }
+                };
+                let request = match Request::decode(version, &bytes) {
+                    Ok((_, r)) => r,
+                    Err(e) => {
+                        stats.protocol_errors.fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!("franka emulator: bad request from {peer}: {e}");
+                        break Err(e.into());
+                    }
+                };
+                match request {
+                    Request::GetRobotModel => {
+                        let r = Response::GetRobotModel(GetRobotModelResponse {
+                            status: GetRobotModelStatus::Success,
+                            urdf: panda_urdf(),
+                        });
+                        stream.write_all(&r.to_vec(version, h.command_id)?).await?;
+                    }
+                    Request::LoadModelLibrary(_) => {
+                        let r = Response::LoadModelLibrary(LoadModelLibraryResponse {
+                            status: LoadModelLibraryStatus::Error,
+                            library: Vec::new(),
+                        });
+                        stream.write_all(&r.to_vec(version, h.command_id)?).await?;
+                    }
+                    Request::Connect(_) => {
+                        stats.protocol_errors.fetch_add(1, Ordering::Relaxed);
+                        break Err(ConnectionEnd::Protocol(
+                            protocol::fci::FciError::UnknownCommand {
+                                version: version.as_u16(),
+                                command: CommandKind::Connect.id(version).unwrap_or(0),
+                            },
+                        ));
+                    }
+                    other => {
+                        if to_rt.send(ToRt::Request(h.command_id, other)).is_err() {
+                            break Ok(());
+                        }
+                    }
+                }
+            }
+            out = from_rt.recv() => match out {
+                Some(FromRt::Response(id, r)) => {
+                    stream.write_all(&r.to_vec(version, id)?).await?;
+                }
+                Some(FromRt::Reset) => break Err(ConnectionEnd::Reset),
+                None => break Ok(()),
+            }
+        }
+    };
+    drop(to_rt);
+    let _ = tokio::task::spawn_blocking(move || rt.join()).await;
+    result
+}
+
+/// Holding area for delayed and reordered datagrams (bounded; overflow drops).
+struct DelayLine {
+    slots: Vec<(u64, usize, [u8; STATE_MAX_SIZE])>,
+}
+
+impl DelayLine {
+    const CAPACITY: usize = 256;
+}
+
+fn rt_loop(
+    mut core: RobotCore,
+    udp: UdpSocket,
+    mut faults: FaultInjector,
+    requests: mpsc::Receiver<ToRt>,
+    responses: tmpsc::UnboundedSender<FromRt>,
+    stats: Arc<EmulatorStats>,
+) {
+    let version = core.version();
+    let period = Duration::from_millis(1);
+    let mut start = Instant::now();
+    let mut k: u64 = 0;
+    let mut rx = [0u8; 2048];
+    let mut tx = [0u8; STATE_MAX_SIZE];
+    let mut held: Option<(usize, [u8; STATE_MAX_SIZE])> = None;
+    let mut delay = DelayLine {
+        slots: Vec::with_capacity(DelayLine::CAPACITY),
+    };
+    let delay_ms = u64::from(faults.config().delay_ms);
+    let reset_after = faults.config().reset_after_ms;
+    let mut was_in_motion = false;
+    loop {
+        k += 1;
+        let deadline = start + period * (k as u32).max(1);
+        let now = Instant::now();
+        if deadline > now {
+            std::thread::sleep(deadline - now);
+        } else if now - deadline > Duration::from_millis(50) {
+            // The host stalled us: do not burst 50+ states, restart the schedule.
+            let behind = ((now - deadline).as_micros() / 1000) as u64;
+            stats.ticks_skipped.fetch_add(behind, Ordering::Relaxed);
+            start = now - period * (k as u32);
+        }
+        if reset_after > 0 && k >= reset_after {
+            let _ = responses.send(FromRt::Reset);
+            return;
+        }
+        // TCP requests.
+        loop {
+            match requests.try_recv() {
+                Ok(ToRt::Request(id, r)) => {
+                    if let Some(resp) = core.handle(id, &r) {
+                        if resp == Response::Move(protocol::fci::MoveStatus::MotionStarted) {
+                            stats.motions_started.fetch_add(1, Ordering::Relaxed);
+                        }
+                        let _ = responses.send(FromRt::Response(id, resp));
+                    }
+                }
+                Err(mpsc::TryRecvError::Empty) => break,
+                Err(mpsc::TryRecvError::Disconnected) => return,
+            }
+        }
+        // UDP commands: keep the one answering the previous state.
+        let expected = core.state().message_id;
+        let mut chosen: Option<RobotCommand> = None;
+        loop {
+            match udp.recv(&mut rx) {
+                Ok(n) => match RobotCommand::decode(version, rx.get(..n).unwrap_or(&[])) {
+                    Ok(c) if c.message_id == expected && core.in_motion() => {
+                        if chosen.is_none() {
+                            stats.commands_received.fetch_add(1, Ordering::Relaxed);
+                        }
+                        chosen = Some(c);
+                    }
+                    Ok(_) | Err(_) => {
+                        stats.commands_stale.fetch_add(1, Ordering::Relaxed);
+                    }
+                },
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                // ICMP port unreachable from a closed client socket, etc.
+                Err(_) => break,
+            }
+        }
+        let in_motion_before = core.in_motion();
+        if in_motion_before && chosen.is_none() {
+            stats.commands_missed.fetch_add(1, Ordering::Relaxed);
+        }
+        if let Some((id, resp)) = core.tick(chosen.as_ref()) {
+            match &resp {
+                Response::Move(protocol::fci::MoveStatus::Success) => {
+                    stats.motions_finished.fetch_add(1, Ordering::Relaxed);
+                }
+                Response::Move(protocol::fci::MoveStatus::ReflexAborted) => {
+                    stats.reflexes.fetch_add(1, Ordering::Relaxed);
+                    if let Ok(mut v) = stats.last_reflex.lock() {
+                        *v = core
+                            .state()
+                            .reflex_reason
+                            .names()
+                            .map(str::to_owned)
+                            .collect();
+                    }
+                }
+                _ => {}
+            }
+            let _ = responses.send(FromRt::Response(id, resp));
+        }
+        if was_in_motion || core.in_motion() {
+            if let Ok(mut m) = stats.last_motion.lock() {
+                *m = core.motion_counters();
+            }
+        }
+        was_in_motion = core.in_motion();
+        // Encode and send the state, through the fault injector.
+        let state: &RobotState = core.state();
+        let Ok(n) = state.encode(version, &mut tx) else {
+            continue;
+        };
+        let motion_ms = core
+            .motion_ms()
+            .or(if in_motion_before { Some(0) } else { None });
+        let verdict = faults.verdict(motion_ms);
+        let now_tick = state.message_id;
+        let mut send = |bytes: &[u8]| {
+            if delay_ms == 0 {
+                let _ = udp.send(bytes);
+            } else if delay.slots.len() < DelayLine::CAPACITY {
+                let mut b = [0u8; STATE_MAX_SIZE];
+                b[..bytes.len()].copy_from_slice(bytes);
+                delay.slots.push((now_tick + delay_ms, bytes.len(), b));
+            }
+        };
+        match verdict {
+            Verdict::Send | Verdict::Duplicate => {
+                send(&tx[..n]);
+                if verdict == Verdict::Duplicate {
+                    send(&tx[..n]);
+                }
+                if let Some((len, b)) = held.take() {
+                    send(&b[..len]);
+                }
+                stats.states_sent.fetch_add(1, Ordering::Relaxed);
+            }
+            Verdict::Reorder => {
+                if let Some((len, b)) = held.take() {
+                    send(&b[..len]);
+                }
+                let mut b = [0u8; STATE_MAX_SIZE];
+                b[..n].copy_from_slice(&tx[..n]);
+                held = Some((n, b));
+                stats.states_sent.fetch_add(1, Ordering::Relaxed);
+            }
+            Verdict::Drop => {
+                stats.states_dropped.fetch_add(1, Ordering::Relaxed);
+                if let Ok(mut v) = stats.dropped_ids.lock()
+                    && v.len() < 100_000
+                {
+                    v.push(now_tick);
+                }
+            }
+        }
+        if delay_ms > 0 {
+            let mut i = 0;
+            while i < delay.slots.len() {
+                if delay.slots[i].0 <= now_tick {
+                    let (_, len, b) = delay.slots.remove(i);
+                    let _ = udp.send(&b[..len]);
+                } else {
+                    i += 1;
+                }
+            }
+        }
+    }
+}
