@@ -141,14 +141,68 @@ pub struct EmulatorStats {
     pub motions_finished: AtomicU64,
     /// Motions aborted by a reflex.
     pub reflexes: AtomicU64,
-    /// Ticks the emulator thread could not run on time and skipped (host stalls > 50 ms).
-    pub ticks_skipped: AtomicU64,
+    /// Ticks that woke more than half a period late (the schedule was re-anchored).
+    pub ticks_late: AtomicU64,
+    /// Robot-side round trip (state sent → its command received), 10 µs bins.
+    pub rtt_hist: RttHistogram,
     /// message_ids of dropped state datagrams (first 100 000).
     pub dropped_ids: Mutex<Vec<u64>>,
     /// Counters of the last motion.
     pub last_motion: Mutex<MotionCounters>,
     /// Names of the reflex_reason bits of the last abort.
     pub last_reflex: Mutex<Vec<String>>,
+}
+
+/// Bins of the robot-side round-trip histogram (10 µs each up to 2 ms, then overflow).
+pub const RTT_BINS: usize = 200;
+
+/// Fixed-size histogram of atomics (10 µs bins).
+#[derive(Debug)]
+pub struct RttHistogram(Vec<AtomicU64>);
+
+impl Default for RttHistogram {
+    fn default() -> Self {
+        Self((0..=RTT_BINS).map(|_| AtomicU64::new(0)).collect())
+    }
+}
+
+impl std::ops::Deref for RttHistogram {
+    type Target = [AtomicU64];
+    fn deref(&self) -> &[AtomicU64] {
+        &self.0
+    }
+}
+
+impl EmulatorStats {
+    /// Records one state-sent → command-received round trip.
+    pub fn record_rtt(&self, d: Duration) {
+        let bin = ((d.as_micros() / 10) as usize).min(RTT_BINS);
+        if let Some(b) = self.rtt_hist.get(bin) {
+            b.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Round-trip percentile `p` in [0, 1], µs (bin upper edge; 2010 means beyond 2 ms).
+    pub fn rtt_percentile_us(&self, p: f64) -> u64 {
+        let counts: Vec<u64> = self
+            .rtt_hist
+            .iter()
+            .map(|c| c.load(Ordering::Relaxed))
+            .collect();
+        let total: u64 = counts.iter().sum();
+        if total == 0 {
+            return 0;
+        }
+        let target = ((total as f64) * p).ceil().max(1.0) as u64;
+        let mut acc = 0;
+        for (i, c) in counts.iter().enumerate() {
+            acc += c;
+            if acc >= target {
+                return (i as u64 + 1) * 10;
+            }
+        }
+        0
+    }
 }
 
 impl EmulatorStats {
@@ -367,7 +421,13 @@ async fn serve_connection(
     let mut reader = MessageReader::<Header>::new(MAX_REQUEST.min(DEFAULT_MAX_MESSAGE));
     let first = tokio::time::timeout(config.connect_timeout, reader.next(&mut stream))
         .await
-        .map_err(|_| ConnectionEnd::ConnectTimeout(config.connect_timeout))?;
+        .map_err(|_| {
+            stats.rejected.fetch_add(1, Ordering::Relaxed);
+            ConnectionEnd::ConnectTimeout(config.connect_timeout)
+        })?;
+    let first = first.inspect_err(|_| {
+        stats.rejected.fetch_add(1, Ordering::Relaxed);
+    });
     let Some((_, bytes)) = first? else {
         return Ok(());
     };
@@ -490,6 +550,9 @@ impl DelayLine {
     const CAPACITY: usize = 256;
 }
 
+/// How often the 1 kHz thread polls for commands within a cycle.
+const POLL_INTERVAL: Duration = Duration::from_micros(100);
+
 fn rt_loop(
     mut core: RobotCore,
     udp: UdpSocket,
@@ -511,16 +574,42 @@ fn rt_loop(
     let delay_ms = u64::from(faults.config().delay_ms);
     let reset_after = faults.config().reset_after_ms;
     let mut was_in_motion = false;
+    let mut sent_at = Instant::now();
+    let mut chosen: Option<RobotCommand> = None;
     loop {
         k += 1;
         let deadline = start + period * (k as u32).max(1);
+        // Until the deadline, poll for commands every <= 100 µs (timestamping them), keeping
+        // the one that answers the state sent last. (SO_RCVTIMEO rounds to jiffies, so a
+        // blocking receive with a sub-millisecond timeout is not an option.)
+        let expected = core.state().message_id;
+        loop {
+            // Stops on WouldBlock, or on ICMP port unreachable from a closed client socket.
+            while let Ok(n) = udp.recv(&mut rx) {
+                match RobotCommand::decode(version, rx.get(..n).unwrap_or(&[])) {
+                    Ok(c) if c.message_id == expected && core.in_motion() => {
+                        if chosen.is_none() {
+                            stats.commands_received.fetch_add(1, Ordering::Relaxed);
+                            stats.record_rtt(sent_at.elapsed());
+                        }
+                        chosen = Some(c);
+                    }
+                    Ok(_) | Err(_) => {
+                        stats.commands_stale.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+            let now = Instant::now();
+            if deadline <= now {
+                break;
+            }
+            std::thread::sleep((deadline - now).min(POLL_INTERVAL));
+        }
         let now = Instant::now();
-        if deadline > now {
-            std::thread::sleep(deadline - now);
-        } else if now - deadline > Duration::from_millis(50) {
-            // The host stalled us: do not burst 50+ states, restart the schedule.
-            let behind = ((now - deadline).as_micros() / 1000) as u64;
-            stats.ticks_skipped.fetch_add(behind, Ordering::Relaxed);
+        if now - deadline > period / 2 {
+            // Woken too late (host jitter): re-anchor the schedule instead of running ticks
+            // back to back, which would leave the client no time to answer.
+            stats.ticks_late.fetch_add(1, Ordering::Relaxed);
             start = now - period * (k as u32);
         }
         if reset_after > 0 && k >= reset_after {
@@ -542,27 +631,7 @@ fn rt_loop(
                 Err(mpsc::TryRecvError::Disconnected) => return,
             }
         }
-        // UDP commands: keep the one answering the previous state.
-        let expected = core.state().message_id;
-        let mut chosen: Option<RobotCommand> = None;
-        loop {
-            match udp.recv(&mut rx) {
-                Ok(n) => match RobotCommand::decode(version, rx.get(..n).unwrap_or(&[])) {
-                    Ok(c) if c.message_id == expected && core.in_motion() => {
-                        if chosen.is_none() {
-                            stats.commands_received.fetch_add(1, Ordering::Relaxed);
-                        }
-                        chosen = Some(c);
-                    }
-                    Ok(_) | Err(_) => {
-                        stats.commands_stale.fetch_add(1, Ordering::Relaxed);
-                    }
-                },
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
-                // ICMP port unreachable from a closed client socket, etc.
-                Err(_) => break,
-            }
-        }
+        let chosen = chosen.take();
         let in_motion_before = core.in_motion();
         if in_motion_before && chosen.is_none() {
             stats.commands_missed.fetch_add(1, Ordering::Relaxed);
@@ -612,6 +681,7 @@ fn rt_loop(
                 delay.slots.push((now_tick + delay_ms, bytes.len(), b));
             }
         };
+        sent_at = Instant::now();
         match verdict {
             Verdict::Send | Verdict::Duplicate => {
                 send(&tx[..n]);

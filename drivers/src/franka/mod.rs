@@ -18,3 +18,6 @@ pub mod tcp;
 pub mod urdf;
 
 pub use emulator::{AcceptVersion, Emulator, EmulatorConfig, EmulatorHandle, EmulatorStats};
+pub mod client;
+
+pub use client::{Client, ClientConfig, ClientError, LoopStats, TorqueControl, VersionChoice};

@@ -1,0 +1,793 @@
+//! The bridge's FCI client: TCP commands on port 1337 and, for torque control, a blocking
+//! per-cycle API on a std `UdpSocket` for the real-time thread (no tokio on that path).
+//!
+//! After [`Client::start_torque_control`] the cycle `recv_state()` → user computes →
+//! `send_torques(tau)` allocates nothing (proved by `drivers/tests/franka_noalloc.rs`).
+//! Torques are shaped like libfranka's `Robot::control` (low-pass then rate limit, both against
+//! `state.tau_J_d`) unless configured otherwise.
+
+use std::collections::HashMap;
+use std::io::{Read, Write};
+use std::net::{IpAddr, Ipv4Addr, SocketAddr, TcpStream, ToSocketAddrs, UdpSocket};
+use std::time::{Duration, Instant};
+
+use protocol::fci::{
+    AutomaticErrorRecoveryStatus, COMMAND_MAX_SIZE, ConnectRequest, ConnectStatus, ControllerMode,
+    Errors, FciError, GetRobotModelStatus, Header, MotionGeneratorMode, MoveRequest, MoveStatus,
+    Request, Response, RobotCommand, RobotMode, RobotState, STATE_MAX_SIZE,
+    SetCollisionBehaviorRequest, SetLoadRequest, SetterStatus, StopMoveStatus, TcpFramer, Version,
+};
+
+use super::physics::{JOINTS, Joints};
+use super::rate_limit::{TorqueShaping, first_non_finite};
+
+/// Which research-interface version to speak.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum VersionChoice {
+    /// v5 (Panda, robot system >= 4.2.1).
+    V5,
+    /// v10 (FR3, robot system >= 5.9.0).
+    V10,
+    /// Try v10; on IncompatibleLibraryVersion reconnect with the robot's version (5 or 10).
+    Auto,
+}
+
+/// Client settings.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ClientConfig {
+    /// Version to speak.
+    pub version: VersionChoice,
+    /// TCP connect/read timeout for commands (libfranka 0.21: 1 s; 0.9: 60 s).
+    pub tcp_timeout: Duration,
+    /// UDP receive timeout (libfranka: 1 s).
+    pub udp_timeout: Duration,
+    /// How to wait for the second Move response after a motion ended.
+    pub move_response_timeout: Duration,
+    /// Torque shaping (libfranka defaults: rate limit on, 100 Hz low-pass).
+    pub shaping: TorqueShaping,
+    /// A command sent later than this after its state counts as late.
+    pub late_threshold: Duration,
+}
+
+impl Default for ClientConfig {
+    fn default() -> Self {
+        Self {
+            version: VersionChoice::Auto,
+            tcp_timeout: Duration::from_secs(5),
+            udp_timeout: Duration::from_secs(1),
+            move_response_timeout: Duration::from_secs(2),
+            shaping: TorqueShaping::default(),
+            late_threshold: Duration::from_micros(900),
+        }
+    }
+}
+
+/// Errors of the FCI client.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// Socket error.
+    #[error("i/o: {0}")]
+    Io(#[from] std::io::Error),
+    /// Nothing arrived in time.
+    #[error("timeout waiting for {0}")]
+    Timeout(&'static str),
+    /// Bytes from the robot that do not decode.
+    #[error("protocol: {0}")]
+    Protocol(#[from] FciError),
+    /// The robot speaks another version.
+    #[error("incompatible library version (server version: {server}, library version: {library})")]
+    IncompatibleVersion {
+        /// The robot's version.
+        server: u16,
+        /// Ours.
+        library: u16,
+    },
+    /// The robot rejected a command.
+    #[error("{command} rejected: {status}")]
+    Rejected {
+        /// Which command.
+        command: &'static str,
+        /// The status name.
+        status: &'static str,
+    },
+    /// The motion was aborted (reflex, stop, communication loss).
+    #[error("motion aborted ({status}): {}", .errors.join(", "))]
+    MotionAborted {
+        /// The Move response status name.
+        status: &'static str,
+        /// Names of the `reflex_reason` bits (libfranka `last_motion_errors`).
+        errors: Vec<String>,
+    },
+    /// A commanded torque was NaN or infinite; nothing was sent.
+    #[error("non-finite torque on joint {joint}")]
+    NonFinite {
+        /// Joint index 0..6.
+        joint: usize,
+    },
+    /// The robot closed the connection.
+    #[error("robot closed the connection")]
+    Closed,
+    /// An unexpected reply.
+    #[error("unexpected response: {0}")]
+    Unexpected(String),
+}
+
+/// Names of the bits set in `e`.
+pub fn error_names(e: Errors) -> Vec<String> {
+    e.names().map(str::to_owned).collect()
+}
+
+/// Bins of the latency histogram: 10 µs each up to 2 ms, then overflow.
+pub const LATENCY_BINS: usize = 200;
+/// Width of one histogram bin, µs.
+pub const LATENCY_BIN_US: u64 = 10;
+
+/// Counters of the real-time loop (fixed size: updating them allocates nothing).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LoopStats {
+    /// State datagrams received during motions.
+    pub states_received: u64,
+    /// States never received: gaps in message_id.
+    pub states_lost: u64,
+    /// States received but superseded by a newer one before we answered.
+    pub states_skipped: u64,
+    /// Datagrams older than the newest seen (reordered or duplicated).
+    pub states_out_of_order: u64,
+    /// Commands sent.
+    pub commands_sent: u64,
+    /// Commands sent later than `late_threshold` after their state arrived.
+    pub commands_late: u64,
+    /// First and last message_id seen in the motions.
+    pub first_id: u64,
+    /// Last message_id seen.
+    pub last_id: u64,
+    /// State-to-command latency histogram (10 µs bins, last bin = overflow).
+    #[serde(skip, default = "empty_hist")]
+    pub latency_hist: [u32; LATENCY_BINS + 1],
+    /// Largest state-to-command latency, µs.
+    pub latency_max_us: u64,
+}
+
+fn empty_hist() -> [u32; LATENCY_BINS + 1] {
+    [0; LATENCY_BINS + 1]
+}
+
+impl Default for LoopStats {
+    fn default() -> Self {
+        Self {
+            states_received: 0,
+            states_lost: 0,
+            states_skipped: 0,
+            states_out_of_order: 0,
+            commands_sent: 0,
+            commands_late: 0,
+            first_id: 0,
+            last_id: 0,
+            latency_hist: empty_hist(),
+            latency_max_us: 0,
+        }
+    }
+}
+
+impl LoopStats {
+    /// Latency percentile `p` in [0, 1], µs (bin upper edge; overflow reports the maximum).
+    pub fn latency_percentile_us(&self, p: f64) -> u64 {
+        let total: u64 = self.latency_hist.iter().map(|c| u64::from(*c)).sum();
+        if total == 0 {
+            return 0;
+        }
+        let target = ((total as f64) * p).ceil().max(1.0) as u64;
+        let mut acc = 0;
+        for (i, c) in self.latency_hist.iter().enumerate() {
+            acc += u64::from(*c);
+            if acc >= target {
+                return if i == LATENCY_BINS {
+                    self.latency_max_us
+                } else {
+                    (i as u64 + 1) * LATENCY_BIN_US
+                };
+            }
+        }
+        self.latency_max_us
+    }
+
+    fn record_latency(&mut self, d: Duration) {
+        let us = d.as_micros() as u64;
+        let bin = ((us / LATENCY_BIN_US) as usize).min(LATENCY_BINS);
+        if let Some(b) = self.latency_hist.get_mut(bin) {
+            *b = b.saturating_add(1);
+        }
+        self.latency_max_us = self.latency_max_us.max(us);
+    }
+}
+
+/// A connection to the robot.
+#[derive(Debug)]
+pub struct Client {
+    config: ClientConfig,
+    version: Version,
+    robot_ip: IpAddr,
+    tcp: TcpStream,
+    framer: TcpFramer,
+    parked: HashMap<u32, (Header, Vec<u8>)>,
+    udp: UdpSocket,
+    udp_connected: bool,
+    next_id: u32,
+    urdf: Option<String>,
+    state: RobotState,
+    have_state: bool,
+    rx: [u8; STATE_MAX_SIZE + 1],
+    tx: [u8; COMMAND_MAX_SIZE],
+    stats: LoopStats,
+}
+
+impl Client {
+    /// Connects to `robot` (`"ip"`, `"ip:port"`, or a socket address; default port 1337),
+    /// waits for the first state, and on v10 fetches the robot model (URDF).
+    pub fn connect(robot: &str, config: ClientConfig) -> Result<Self, ClientError> {
+        let addr = resolve(robot)?;
+        match config.version {
+            VersionChoice::V5 => Self::connect_version(addr, Version::V5, config),
+            VersionChoice::V10 => Self::connect_version(addr, Version::V10, config),
+            VersionChoice::Auto => {
+                match Self::connect_version(addr, Version::V10, config.clone()) {
+                    Err(ClientError::IncompatibleVersion { server: 5, .. }) => {
+                        Self::connect_version(addr, Version::V5, config)
+                    }
+                    other => other,
+                }
+            }
+        }
+    }
+
+    fn connect_version(
+        addr: SocketAddr,
+        version: Version,
+        config: ClientConfig,
+    ) -> Result<Self, ClientError> {
+        let tcp = TcpStream::connect_timeout(&addr, config.tcp_timeout)?;
+        tcp.set_nodelay(true)?;
+        tcp.set_read_timeout(Some(config.tcp_timeout))?;
+        tcp.set_write_timeout(Some(config.tcp_timeout))?;
+        let local_ip = match tcp.local_addr()?.ip() {
+            IpAddr::V4(_) => IpAddr::V4(Ipv4Addr::UNSPECIFIED),
+            v6 => v6,
+        };
+        let udp = UdpSocket::bind((local_ip, 0))?;
+        udp.set_read_timeout(Some(config.udp_timeout))?;
+        let udp_port = udp.local_addr()?.port();
+        let mut client = Self {
+            config,
+            version,
+            robot_ip: addr.ip(),
+            tcp,
+            framer: TcpFramer::new(64 * 1024 * 1024),
+            parked: HashMap::new(),
+            udp,
+            udp_connected: false,
+            next_id: 0,
+            urdf: None,
+            state: RobotState::default(),
+            have_state: false,
+            rx: [0; STATE_MAX_SIZE + 1],
+            tx: [0; COMMAND_MAX_SIZE],
+            stats: LoopStats::default(),
+        };
+        let id = client.send_raw(&Request::Connect(ConnectRequest {
+            version: version.as_u16(),
+            udp_port,
+        }))?;
+        let (_, bytes) = client.wait_message(id, "Connect response")?;
+        let response = match Response::decode(version, &bytes)?.1 {
+            Response::Connect(c) => c,
+            other => return Err(ClientError::Unexpected(format!("{other:?}"))),
+        };
+        match response.status {
+            ConnectStatus::Success => {}
+            ConnectStatus::IncompatibleLibraryVersion => {
+                return Err(ClientError::IncompatibleVersion {
+                    server: response.version,
+                    library: version.as_u16(),
+                });
+            }
+        }
+        // Like libfranka: the first state must arrive within the UDP timeout.
+        client.receive_newest()?;
+        if version == Version::V10 {
+            match client.execute(&Request::GetRobotModel)? {
+                Response::GetRobotModel(m) if m.status == GetRobotModelStatus::Success => {
+                    client.urdf = Some(m.urdf);
+                }
+                Response::GetRobotModel(m) => {
+                    return Err(ClientError::Rejected {
+                        command: "GetRobotModel",
+                        status: m.status.name(),
+                    });
+                }
+                other => return Err(ClientError::Unexpected(format!("{other:?}"))),
+            }
+        }
+        Ok(client)
+    }
+
+    /// The negotiated version.
+    pub fn version(&self) -> Version {
+        self.version
+    }
+
+    /// The URDF the robot sent (v10), if any.
+    pub fn urdf(&self) -> Option<&str> {
+        self.urdf.as_deref()
+    }
+
+    /// Statistics of the real-time loops run so far.
+    pub fn stats(&self) -> &LoopStats {
+        &self.stats
+    }
+
+    /// Resets the loop statistics.
+    pub fn reset_stats(&mut self) {
+        self.stats = LoopStats::default();
+    }
+
+    /// The newest state received.
+    pub fn state(&self) -> &RobotState {
+        &self.state
+    }
+
+    fn send_raw(&mut self, request: &Request) -> Result<u32, ClientError> {
+        let id = self.next_id;
+        self.next_id = self.next_id.wrapping_add(1);
+        let bytes = request.to_vec(self.version, id)?;
+        self.tcp.write_all(&bytes)?;
+        Ok(id)
+    }
+
+    /// Reads TCP messages until the one with `command_id` arrives (others are parked).
+    fn wait_message(
+        &mut self,
+        command_id: u32,
+        what: &'static str,
+    ) -> Result<(Header, Vec<u8>), ClientError> {
+        if let Some(m) = self.parked.remove(&command_id) {
+            return Ok(m);
+        }
+        let mut buf = [0u8; 16 * 1024];
+        let mut pending: Vec<u8> = Vec::new();
+        loop {
+            if !pending.is_empty() {
+                let took = self.framer.push(&pending);
+                pending.drain(..took);
+            }
+            while let Some(m) = self.framer.next_message()? {
+                let msg = (m.header, m.bytes.to_vec());
+                if msg.0.command_id == command_id {
+                    if !pending.is_empty() {
+                        // Keep unread bytes in the framer for later calls.
+                        let took = self.framer.push(&pending);
+                        pending.drain(..took);
+                    }
+                    return Ok(msg);
+                }
+                if self.parked.len() < 64 {
+                    self.parked.insert(msg.0.command_id, msg);
+                }
+            }
+            let n = match self.tcp.read(&mut buf) {
+                Ok(0) => return Err(ClientError::Closed),
+                Ok(n) => n,
+                Err(e)
+                    if e.kind() == std::io::ErrorKind::WouldBlock
+                        || e.kind() == std::io::ErrorKind::TimedOut =>
+                {
+                    return Err(ClientError::Timeout(what));
+                }
+                Err(e) => return Err(e.into()),
+            };
+            pending.extend_from_slice(buf.get(..n).unwrap_or(&[]));
+        }
+    }
+
+    /// Sends `request` and waits for its response.
+    pub fn execute(&mut self, request: &Request) -> Result<Response, ClientError> {
+        let id = self.send_raw(request)?;
+        let (_, bytes) = self.wait_message(id, "response")?;
+        let (_, r) = Response::decode(self.version, &bytes)?;
+        Ok(r)
+    }
+
+    fn setter(&mut self, name: &'static str, request: Request) -> Result<(), ClientError> {
+        let status = match self.execute(&request)? {
+            Response::SetCollisionBehavior(s)
+            | Response::SetJointImpedance(s)
+            | Response::SetCartesianImpedance(s)
+            | Response::SetGuidingMode(s)
+            | Response::SetEeToK(s)
+            | Response::SetNeToEe(s)
+            | Response::SetLoad(s)
+            | Response::SetFilters(s) => s,
+            other => return Err(ClientError::Unexpected(format!("{other:?}"))),
+        };
+        if status == SetterStatus::Success {
+            Ok(())
+        } else {
+            Err(ClientError::Rejected {
+                command: name,
+                status: status.name(),
+            })
+        }
+    }
+
+    /// libfranka `setCollisionBehavior`.
+    pub fn set_collision_behavior(
+        &mut self,
+        request: SetCollisionBehaviorRequest,
+    ) -> Result<(), ClientError> {
+        self.setter(
+            "SetCollisionBehavior",
+            Request::SetCollisionBehavior(request),
+        )
+    }
+
+    /// libfranka `setJointImpedance` (K_theta, Nm/rad).
+    pub fn set_joint_impedance(&mut self, k_theta: Joints) -> Result<(), ClientError> {
+        self.setter("SetJointImpedance", Request::SetJointImpedance(k_theta))
+    }
+
+    /// libfranka `setCartesianImpedance` (K_x: N/m ×3, Nm/rad ×3).
+    pub fn set_cartesian_impedance(&mut self, k_x: [f64; 6]) -> Result<(), ClientError> {
+        self.setter("SetCartesianImpedance", Request::SetCartesianImpedance(k_x))
+    }
+
+    /// libfranka `setEE`: NE_T_EE, column-major.
+    pub fn set_ee(&mut self, ne_t_ee: [f64; 16]) -> Result<(), ClientError> {
+        self.setter("SetNEToEE", Request::SetNeToEe(ne_t_ee))
+    }
+
+    /// libfranka `setK`: EE_T_K, column-major.
+    pub fn set_k(&mut self, ee_t_k: [f64; 16]) -> Result<(), ClientError> {
+        self.setter("SetEEToK", Request::SetEeToK(ee_t_k))
+    }
+
+    /// libfranka `setLoad`.
+    pub fn set_load(
+        &mut self,
+        mass: f64,
+        f_x_cload: [f64; 3],
+        i_load: [f64; 9],
+    ) -> Result<(), ClientError> {
+        self.setter(
+            "SetLoad",
+            Request::SetLoad(SetLoadRequest {
+                m_load: mass,
+                f_x_cload,
+                i_load,
+            }),
+        )
+    }
+
+    /// libfranka `stop`: StopMove.
+    pub fn stop_move(&mut self) -> Result<(), ClientError> {
+        match self.execute(&Request::StopMove)? {
+            Response::StopMove(StopMoveStatus::Success) => Ok(()),
+            Response::StopMove(s) => Err(ClientError::Rejected {
+                command: "StopMove",
+                status: s.name(),
+            }),
+            other => Err(ClientError::Unexpected(format!("{other:?}"))),
+        }
+    }
+
+    /// libfranka `automaticErrorRecovery`.
+    pub fn automatic_error_recovery(&mut self) -> Result<(), ClientError> {
+        match self.execute(&Request::AutomaticErrorRecovery)? {
+            Response::AutomaticErrorRecovery(AutomaticErrorRecoveryStatus::Success) => Ok(()),
+            Response::AutomaticErrorRecovery(s) => Err(ClientError::Rejected {
+                command: "AutomaticErrorRecovery",
+                status: s.name(),
+            }),
+            other => Err(ClientError::Unexpected(format!("{other:?}"))),
+        }
+    }
+
+    /// libfranka `readOnce`: drops queued states and waits for a fresh one.
+    pub fn read_once(&mut self) -> Result<&RobotState, ClientError> {
+        self.drain_into_state(false)?;
+        self.receive_newest()?;
+        Ok(&self.state)
+    }
+
+    /// Receives one datagram (blocking with the UDP timeout) from the robot into `rx`.
+    /// Returns its length. Datagrams from other hosts are ignored.
+    fn recv_datagram(&mut self, blocking: bool) -> Result<Option<usize>, ClientError> {
+        loop {
+            let r = if self.udp_connected {
+                self.udp.recv(&mut self.rx).map(|n| (n, None))
+            } else {
+                self.udp.recv_from(&mut self.rx).map(|(n, a)| (n, Some(a)))
+            };
+            match r {
+                Ok((n, None)) => return Ok(Some(n)),
+                Ok((n, Some(from))) => {
+                    if from.ip() != self.robot_ip {
+                        continue;
+                    }
+                    // Only the robot's datagrams from now on (and commands go there).
+                    self.udp.connect(from)?;
+                    self.udp_connected = true;
+                    return Ok(Some(n));
+                }
+                Err(e)
+                    if e.kind() == std::io::ErrorKind::WouldBlock
+                        || e.kind() == std::io::ErrorKind::TimedOut =>
+                {
+                    return if blocking {
+                        Err(ClientError::Timeout("robot state (UDP)"))
+                    } else {
+                        Ok(None)
+                    };
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => continue,
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+
+    /// Decodes `rx[..n]`; keeps it if newer than the current state. Returns true if kept.
+    fn accept_datagram(&mut self, n: usize, counting: bool) -> Result<bool, ClientError> {
+        let s = RobotState::decode(self.version, self.rx.get(..n).unwrap_or(&[]))?;
+        if self.have_state && s.message_id <= self.state.message_id {
+            if counting {
+                self.stats.states_out_of_order += 1;
+            }
+            return Ok(false);
+        }
+        if counting {
+            self.stats.states_received += 1;
+            if self.stats.first_id == 0 {
+                self.stats.first_id = s.message_id;
+            } else if self.have_state {
+                self.stats.states_lost += s.message_id - self.state.message_id - 1;
+            }
+            self.stats.last_id = s.message_id;
+        }
+        self.state = s;
+        self.have_state = true;
+        Ok(true)
+    }
+
+    /// Non-blocking drain: keeps the newest queued state. Returns how many were taken.
+    fn drain_into_state(&mut self, counting: bool) -> Result<u32, ClientError> {
+        self.udp.set_nonblocking(true)?;
+        let mut taken = 0;
+        let r = loop {
+            match self.recv_datagram(false) {
+                Ok(Some(n)) => match self.accept_datagram(n, counting) {
+                    Ok(true) => taken += 1,
+                    Ok(false) => {}
+                    Err(e) => break Err(e),
+                },
+                Ok(None) => break Ok(taken),
+                Err(e) => break Err(e),
+            }
+        };
+        self.udp.set_nonblocking(false)?;
+        r
+    }
+
+    /// Blocks for at least one new state, then drains; counts only when `counting`.
+    fn receive_fresh(&mut self, counting: bool) -> Result<(), ClientError> {
+        loop {
+            let Some(n) = self.recv_datagram(true)? else {
+                continue;
+            };
+            if self.accept_datagram(n, counting)? {
+                break;
+            }
+        }
+        let extra = self.drain_into_state(counting)?;
+        if counting {
+            self.stats.states_skipped += u64::from(extra);
+        }
+        Ok(())
+    }
+
+    fn receive_newest(&mut self) -> Result<(), ClientError> {
+        self.receive_fresh(false)
+    }
+
+    /// Starts torque control (Move with the external controller: v5 with the joint-velocity
+    /// generator and dq_c = 0, v10 with motion generator None) and waits until the state shows
+    /// the motion. Returns the per-cycle handle.
+    pub fn start_torque_control(&mut self) -> Result<TorqueControl<'_>, ClientError> {
+        let request = MoveRequest::torque_control(self.version);
+        let id = self.send_raw(&Request::Move(request))?;
+        let (_, bytes) = self.wait_message(id, "Move response")?;
+        match Response::decode(self.version, &bytes)?.1 {
+            Response::Move(MoveStatus::MotionStarted) => {}
+            Response::Move(s) => {
+                return Err(ClientError::Rejected {
+                    command: "Move",
+                    status: s.name(),
+                });
+            }
+            other => return Err(ClientError::Unexpected(format!("{other:?}"))),
+        }
+        let mg = request.motion_generator_mode.state_mode();
+        // Wait (without commanding) until the state shows the motion (spec §2.5 step 2).
+        let deadline = Instant::now() + self.config.udp_timeout;
+        self.drain_into_state(false)?;
+        loop {
+            let s = &self.state;
+            if s.robot_mode == RobotMode::Move
+                && s.motion_generator_mode == mg
+                && s.controller_mode == ControllerMode::ExternalController
+            {
+                break;
+            }
+            if s.robot_mode == RobotMode::Reflex || Instant::now() > deadline {
+                return Err(self.motion_ended(id));
+            }
+            self.receive_fresh(false)?;
+        }
+        self.stats.first_id = 0;
+        let first = Instant::now();
+        Ok(TorqueControl {
+            client: self,
+            move_id: id,
+            motion_generator_mode: mg,
+            state_time: first,
+            fresh: true,
+            finished: false,
+        })
+    }
+
+    /// Reads the Move response after the robot left the motion, as an error.
+    fn motion_ended(&mut self, move_id: u32) -> ClientError {
+        let saved = self.tcp.read_timeout().ok().flatten();
+        let _ = self
+            .tcp
+            .set_read_timeout(Some(self.config.move_response_timeout));
+        let r = self.wait_message(move_id, "Move response after abort");
+        let _ = self.tcp.set_read_timeout(saved);
+        let errors = error_names(self.state.reflex_reason);
+        match r {
+            Ok((_, bytes)) => match Response::decode(self.version, &bytes) {
+                Ok((_, Response::Move(s))) => ClientError::MotionAborted {
+                    status: s.name(),
+                    errors,
+                },
+                Ok((_, other)) => ClientError::Unexpected(format!("{other:?}")),
+                Err(e) => e.into(),
+            },
+            Err(ClientError::Timeout(_)) => ClientError::MotionAborted {
+                status: "no Move response",
+                errors,
+            },
+            Err(e) => e,
+        }
+    }
+}
+
+fn resolve(robot: &str) -> Result<SocketAddr, ClientError> {
+    if let Ok(ip) = robot.parse::<IpAddr>() {
+        return Ok(SocketAddr::new(ip, protocol::fci::TCP_PORT));
+    }
+    let with_port = if robot.contains(':') {
+        robot.to_owned()
+    } else {
+        format!("{robot}:{}", protocol::fci::TCP_PORT)
+    };
+    with_port
+        .to_socket_addrs()?
+        .next()
+        .ok_or(ClientError::Unexpected(format!("cannot resolve {robot}")))
+}
+
+/// A running torque-control motion: the real-time per-cycle API.
+#[derive(Debug)]
+pub struct TorqueControl<'a> {
+    client: &'a mut Client,
+    move_id: u32,
+    motion_generator_mode: MotionGeneratorMode,
+    state_time: Instant,
+    fresh: bool,
+    finished: bool,
+}
+
+impl TorqueControl<'_> {
+    /// Blocks for the next state (keeping the newest if several are queued). If the robot left
+    /// the motion (reflex, stop), reads the Move response and returns
+    /// [`ClientError::MotionAborted`] with the `reflex_reason` names.
+    pub fn recv_state(&mut self) -> Result<&RobotState, ClientError> {
+        if self.fresh {
+            // The state that showed the motion has not been answered yet.
+            self.fresh = false;
+        } else {
+            self.client.receive_fresh(true)?;
+        }
+        self.state_time = Instant::now();
+        let s = &self.client.state;
+        if s.robot_mode != RobotMode::Move
+            || s.motion_generator_mode != self.motion_generator_mode
+            || s.controller_mode != ControllerMode::ExternalController
+        {
+            self.finished = true;
+            return Err(self.client.motion_ended(self.move_id));
+        }
+        Ok(&self.client.state)
+    }
+
+    /// The state last returned by [`TorqueControl::recv_state`].
+    pub fn state(&self) -> &RobotState {
+        &self.client.state
+    }
+
+    fn send(&mut self, tau: &Joints, finished: bool) -> Result<(), ClientError> {
+        if let Some(joint) = first_non_finite(tau) {
+            return Err(ClientError::NonFinite { joint });
+        }
+        let shaped = self
+            .client
+            .config
+            .shaping
+            .apply(tau, &self.client.state.tau_j_d);
+        if let Some(joint) = first_non_finite(&shaped) {
+            return Err(ClientError::NonFinite { joint });
+        }
+        let mut cmd = RobotCommand::torques(self.client.state.message_id, shaped);
+        if self.client.version.has_torque_command_finished() {
+            cmd.control.torque_command_finished = finished;
+        } else {
+            cmd.motion.motion_generation_finished = finished;
+        }
+        let n = cmd.encode_into(self.client.version, &mut self.client.tx)?;
+        self.client
+            .udp
+            .send(self.client.tx.get(..n).unwrap_or(&[]))?;
+        let latency = self.state_time.elapsed();
+        let st = &mut self.client.stats;
+        st.commands_sent += 1;
+        if latency > self.client.config.late_threshold {
+            st.commands_late += 1;
+        }
+        st.record_latency(latency);
+        Ok(())
+    }
+
+    /// Sends `tau` (Nm, added to the robot's gravity and friction compensation) answering the
+    /// state from the last `recv_state`, after the configured shaping.
+    pub fn send_torques(&mut self, tau: &Joints) -> Result<(), ClientError> {
+        self.send(tau, false)
+    }
+
+    /// Ends the motion: repeats the finished flag (with the last commanded torque) until the
+    /// state shows idle, then waits for the second Move response (Success).
+    pub fn finish(mut self) -> Result<(), ClientError> {
+        self.finished = true;
+        let mut tau = self.client.state.tau_j_d;
+        for _ in 0..200 {
+            self.send(&tau, true)?;
+            self.client.receive_fresh(true)?;
+            let s = &self.client.state;
+            if s.robot_mode != RobotMode::Move {
+                break;
+            }
+            tau = s.tau_j_d;
+        }
+        let (_, bytes) = self
+            .client
+            .wait_message(self.move_id, "Move response (finish)")?;
+        match Response::decode(self.client.version, &bytes)?.1 {
+            Response::Move(MoveStatus::Success) => Ok(()),
+            Response::Move(s) => Err(ClientError::MotionAborted {
+                status: s.name(),
+                errors: error_names(self.client.state.reflex_reason),
+            }),
+            other => Err(ClientError::Unexpected(format!("{other:?}"))),
+        }
+    }
+}
+
+/// Zero torques, for convenience.
+pub const ZERO_TORQUES: Joints = [0.0; JOINTS];

@@ -1,0 +1,370 @@
+//! Our FCI client against our emulator over loopback, v5 and v10, with and without faults,
+//! and against broken peers.
+
+use std::io::{Read, Write};
+use std::net::{TcpListener, UdpSocket};
+use std::time::{Duration, Instant};
+
+use drivers::franka::faults::FaultConfig;
+use drivers::franka::rate_limit::TorqueShaping;
+use drivers::franka::{
+    AcceptVersion, Client, ClientConfig, ClientError, Emulator, EmulatorConfig, EmulatorHandle,
+    VersionChoice,
+};
+use protocol::fci::{Request, Response, RobotMode, Version};
+
+fn emulator(accept: AcceptVersion, faults: FaultConfig) -> EmulatorHandle {
+    Emulator::start(EmulatorConfig {
+        port: 0,
+        accept,
+        faults,
+        ..EmulatorConfig::default()
+    })
+    .expect("emulator starts")
+}
+
+fn config(version: VersionChoice) -> ClientConfig {
+    ClientConfig {
+        version,
+        tcp_timeout: Duration::from_secs(3),
+        ..ClientConfig::default()
+    }
+}
+
+/// Runs `cycles` torque cycles commanding `tau0` on joint 1; returns the last tau_J_d seen.
+fn run_cycles(client: &mut Client, cycles: usize, tau0: f64) -> Result<f64, ClientError> {
+    let mut ctl = client.start_torque_control()?;
+    let mut last = 0.0;
+    for _ in 0..cycles {
+        let s = ctl.recv_state()?;
+        last = s.tau_j_d[0];
+        let mut tau = [0.0; 7];
+        tau[0] = tau0;
+        ctl.send_torques(&tau)?;
+    }
+    ctl.recv_state()?;
+    ctl.finish()?;
+    Ok(last)
+}
+
+fn clean_loop(version: VersionChoice, expected: Version) {
+    let emu = emulator(AcceptVersion::Any, FaultConfig::default());
+    let mut c = Client::connect(&emu.addr.to_string(), config(version)).expect("connects");
+    assert_eq!(c.version(), expected);
+    assert_eq!(c.urdf().is_some(), expected == Version::V10);
+    if let Some(u) = c.urdf() {
+        assert!(u.contains("panda_joint7") && u.contains("position_based_velocity_limits"));
+    }
+    let s = c.read_once().expect("state");
+    assert!((s.o_ddp_o[2] + 9.81).abs() < 1e-5 && s.o_ddp_o[0] == 0.0 && s.o_ddp_o[1] == 0.0);
+    assert_eq!(s.robot_mode, RobotMode::Idle);
+    c.set_joint_impedance([3000.0, 3000.0, 3000.0, 2500.0, 2500.0, 2000.0, 2000.0])
+        .expect("setter");
+    c.set_cartesian_impedance([3000.0, 3000.0, 3000.0, 300.0, 300.0, 300.0])
+        .expect("setter");
+    // 2000 cycles commanding 0.5 Nm on joint 1: the rate limit and the filter shape the step,
+    // the robot echoes it in tau_J_d.
+    let last = run_cycles(&mut c, 2000, 0.5).expect("clean motion");
+    assert!((last - 0.5).abs() < 1e-3, "tau_J_d echo {last}");
+    let st = c.stats().clone();
+    assert_eq!(st.states_lost, 0, "{st:?}");
+    assert_eq!(st.states_out_of_order, 0);
+    assert!(st.commands_sent >= 2000);
+    let s = c.read_once().expect("state after finish");
+    assert_eq!(s.robot_mode, RobotMode::Idle);
+    assert_eq!(s.tau_j_d, [0.0; 7]);
+    assert_eq!(s.control_command_success_rate, 0.0);
+    let stats = &emu.stats;
+    assert_eq!(
+        stats
+            .motions_finished
+            .load(std::sync::atomic::Ordering::Relaxed),
+        1
+    );
+    eprintln!(
+        "{expected:?}: robot-side round trip p50 {} us, p99 {} us; client recv->send p50 {} us, p99 {} us, max {} us; late {}; emulator missed {}",
+        stats.rtt_percentile_us(0.5),
+        stats.rtt_percentile_us(0.99),
+        st.latency_percentile_us(0.5),
+        st.latency_percentile_us(0.99),
+        st.latency_max_us,
+        st.commands_late,
+        stats
+            .commands_missed
+            .load(std::sync::atomic::Ordering::Relaxed)
+    );
+}
+
+#[test]
+fn v5_torque_loop_2000_cycles() {
+    clean_loop(VersionChoice::V5, Version::V5);
+}
+
+#[test]
+fn v10_torque_loop_2000_cycles() {
+    clean_loop(VersionChoice::V10, Version::V10);
+}
+
+#[test]
+fn dropped_states_are_counted_the_same_on_both_sides() {
+    let emu = emulator(
+        AcceptVersion::Any,
+        FaultConfig {
+            seed: 42,
+            drop_rate: 0.05,
+            ..FaultConfig::default()
+        },
+    );
+    let mut c = Client::connect(&emu.addr.to_string(), config(VersionChoice::V10)).unwrap();
+    run_cycles(&mut c, 2000, 0.0).expect("5 % loss does not abort");
+    let st = c.stats().clone();
+    let dropped = emu.stats.dropped_between(st.first_id, st.last_id);
+    let missed = emu
+        .stats
+        .commands_missed
+        .load(std::sync::atomic::Ordering::Relaxed);
+    eprintln!(
+        "dropped by emulator {dropped}, lost by client {}, commands missed by robot {missed}, late {}",
+        st.states_lost, st.commands_late
+    );
+    assert!(dropped > 50, "the fault was injected: {dropped}");
+    assert_eq!(st.states_lost, dropped);
+    // Every dropped state is a cycle without a command on the robot's side.
+    assert!(missed >= dropped);
+}
+
+#[test]
+fn client_stall_gives_communication_constraints_violation_and_recovery_returns_to_idle() {
+    let emu = emulator(AcceptVersion::Any, FaultConfig::default());
+    for version in [VersionChoice::V5, VersionChoice::V10] {
+        let mut c = Client::connect(&emu.addr.to_string(), config(version)).unwrap();
+        let err = {
+            let mut ctl = c.start_torque_control().unwrap();
+            let mut err = None;
+            for i in 0..1000 {
+                match ctl.recv_state() {
+                    Ok(_) => {}
+                    Err(e) => {
+                        err = Some(e);
+                        break;
+                    }
+                }
+                if i == 200 {
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                if let Err(e) = ctl.send_torques(&[0.0; 7]) {
+                    err = Some(e);
+                    break;
+                }
+            }
+            err.expect("the stall aborts the motion")
+        };
+        match &err {
+            ClientError::MotionAborted { status, errors } => {
+                assert_eq!(*status, "ReflexAborted");
+                assert!(
+                    errors
+                        .iter()
+                        .any(|e| e == "communication_constraints_violation"),
+                    "{errors:?}"
+                );
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+        assert_eq!(c.state().robot_mode, RobotMode::Reflex);
+        // The robot refuses new motions until recovery.
+        match c.start_torque_control() {
+            Err(ClientError::Rejected { command, status }) => {
+                assert_eq!((command, status), ("Move", "CommandNotPossibleRejected"));
+            }
+            other => panic!("expected rejection, got {other:?}"),
+        }
+        c.automatic_error_recovery().expect("recovery");
+        let s = c.read_once().unwrap();
+        assert_eq!(s.robot_mode, RobotMode::Idle);
+        assert!(s.errors.is_empty());
+        run_cycles(&mut c, 100, 0.0).expect("motion after recovery");
+        drop(c);
+        // Let the emulator notice the closed connection before the next client.
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn raw_torque_step_is_a_discontinuity_reflex_and_bad_setters_are_rejected() {
+    let emu = emulator(AcceptVersion::V5, FaultConfig::default());
+    let mut cfg = config(VersionChoice::Auto);
+    cfg.shaping = TorqueShaping::RAW;
+    let mut c = Client::connect(&emu.addr.to_string(), cfg).unwrap();
+    assert_eq!(c.version(), Version::V5, "auto fell back to the robot's v5");
+    match c.set_joint_impedance([-1.0; 7]) {
+        Err(ClientError::Rejected { status, .. }) => assert_eq!(status, "InvalidArgumentRejected"),
+        other => panic!("{other:?}"),
+    }
+    match c.set_load(10.0, [0.0; 3], [0.0; 9]) {
+        Err(ClientError::Rejected { status, .. }) => assert_eq!(status, "InvalidArgumentRejected"),
+        other => panic!("{other:?}"),
+    }
+    c.set_load(
+        0.5,
+        [0.0, 0.0, 0.05],
+        [1e-3, 0.0, 0.0, 0.0, 1e-3, 0.0, 0.0, 0.0, 1e-3],
+    )
+    .unwrap();
+    assert!((c.read_once().unwrap().m_load - 0.5).abs() < 1e-12);
+    match c
+        .execute(&Request::LoadModelLibrary(
+            protocol::fci::LoadModelLibraryRequest {
+                architecture: protocol::fci::Architecture::X64,
+                system: protocol::fci::System::Linux,
+            },
+        ))
+        .unwrap()
+    {
+        Response::LoadModelLibrary(r) => {
+            assert_eq!(r.status, protocol::fci::LoadModelLibraryStatus::Error)
+        }
+        other => panic!("{other:?}"),
+    }
+    let mut ctl = c.start_torque_control().unwrap();
+    ctl.recv_state().unwrap();
+    ctl.send_torques(&[5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        .unwrap();
+    let err = loop {
+        match ctl.recv_state() {
+            Ok(_) => ctl
+                .send_torques(&[5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+                .unwrap(),
+            Err(e) => break e,
+        }
+    };
+    match err {
+        ClientError::MotionAborted { errors, .. } => {
+            assert_eq!(errors, vec!["controller_torque_discontinuity".to_owned()])
+        }
+        other => panic!("{other:?}"),
+    }
+    // Non-finite torques are refused before anything is sent.
+    c.automatic_error_recovery().unwrap();
+    let mut ctl = c.start_torque_control().unwrap();
+    ctl.recv_state().unwrap();
+    assert!(matches!(
+        ctl.send_torques(&[0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        Err(ClientError::NonFinite { joint: 1 })
+    ));
+}
+
+#[test]
+fn wrong_version_is_a_clear_error() {
+    let emu = emulator(AcceptVersion::V5, FaultConfig::default());
+    match Client::connect(&emu.addr.to_string(), config(VersionChoice::V10)) {
+        Err(ClientError::IncompatibleVersion { server, library }) => {
+            assert_eq!((server, library), (5, 10));
+        }
+        other => panic!("{other:?}"),
+    }
+    let emu = emulator(AcceptVersion::V10, FaultConfig::default());
+    match Client::connect(&emu.addr.to_string(), config(VersionChoice::V5)) {
+        Err(ClientError::IncompatibleVersion { server, library }) => {
+            assert_eq!((server, library), (10, 5));
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+/// A fake robot on a thread: answers Connect with `reply` and then sends `udp` (if any).
+fn fake_robot(reply: Vec<u8>, udp: Option<Vec<u8>>) -> std::net::SocketAddr {
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = l.local_addr().unwrap();
+    std::thread::spawn(move || {
+        let Ok((mut s, peer)) = l.accept() else {
+            return;
+        };
+        let mut req = [0u8; 16];
+        if s.read_exact(&mut req).is_err() {
+            return;
+        }
+        let port = u16::from_le_bytes([req[14], req[15]]);
+        let _ = s.write_all(&reply);
+        if let Some(d) = udp {
+            let u = UdpSocket::bind("127.0.0.1:0").unwrap();
+            for _ in 0..5 {
+                let _ = u.send_to(&d, (peer.ip(), port));
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1500));
+    });
+    addr
+}
+
+fn connect_ok_v5() -> Vec<u8> {
+    let mut v = Vec::new();
+    v.extend_from_slice(&0u32.to_le_bytes());
+    v.extend_from_slice(&0u32.to_le_bytes());
+    v.extend_from_slice(&15u32.to_le_bytes());
+    v.push(0);
+    v.extend_from_slice(&5u16.to_le_bytes());
+    v
+}
+
+fn quick(version: VersionChoice) -> ClientConfig {
+    ClientConfig {
+        version,
+        tcp_timeout: Duration::from_millis(500),
+        udp_timeout: Duration::from_millis(300),
+        ..ClientConfig::default()
+    }
+}
+
+#[test]
+fn broken_peers_give_clear_errors_without_hanging() {
+    let t0 = Instant::now();
+    // Short state datagram.
+    let addr = fake_robot(connect_ok_v5(), Some(vec![0u8; 100]));
+    match Client::connect(&addr.to_string(), quick(VersionChoice::V5)) {
+        Err(ClientError::Protocol(e)) => assert!(e.to_string().contains("RobotState"), "{e}"),
+        other => panic!("{other:?}"),
+    }
+    // No state at all.
+    let addr = fake_robot(connect_ok_v5(), None);
+    match Client::connect(&addr.to_string(), quick(VersionChoice::V5)) {
+        Err(ClientError::Timeout(what)) => assert!(what.contains("UDP")),
+        other => panic!("{other:?}"),
+    }
+    // Garbage on TCP: a size field below the header length.
+    let addr = fake_robot(vec![0, 0, 0, 0, 0, 0, 0, 0, 5, 0, 0, 0], None);
+    assert!(matches!(
+        Client::connect(&addr.to_string(), quick(VersionChoice::V5)),
+        Err(ClientError::Protocol(_))
+    ));
+    // Silence on TCP.
+    let addr = fake_robot(Vec::new(), None);
+    assert!(matches!(
+        Client::connect(&addr.to_string(), quick(VersionChoice::V5)),
+        Err(ClientError::Timeout(_))
+    ));
+    assert!(t0.elapsed() < Duration::from_secs(5));
+
+    // The emulator survives garbage and serves the next client.
+    let emu = emulator(AcceptVersion::Any, FaultConfig::default());
+    let mut raw = std::net::TcpStream::connect(emu.addr).unwrap();
+    raw.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    raw.write_all(&[0xff; 64]).unwrap();
+    let mut buf = [0u8; 16];
+    assert_eq!(
+        raw.read(&mut buf).unwrap_or(0),
+        0,
+        "emulator closes on garbage"
+    );
+    drop(raw);
+    std::thread::sleep(Duration::from_millis(50));
+    let mut c = Client::connect(&emu.addr.to_string(), quick(VersionChoice::V10)).unwrap();
+    assert_eq!(c.read_once().unwrap().robot_mode, RobotMode::Idle);
+    assert!(
+        emu.stats
+            .rejected
+            .load(std::sync::atomic::Ordering::Relaxed)
+            >= 1
+    );
+}
