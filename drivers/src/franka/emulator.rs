@@ -293,27 +293,60 @@ impl Emulator {
 
     /// Starts the emulator on a new thread with its own tokio runtime.
     pub fn start(config: EmulatorConfig) -> std::io::Result<EmulatorHandle> {
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .enable_all()
-            .build()?;
-        let emu = rt.block_on(Self::bind(config))?;
-        let addr = emu.local_addr()?;
-        let gripper_addr = emu.gripper.as_ref().map(|g| g.local_addr()).transpose()?;
-        let gripper = emu.gripper.as_ref().map(|g| g.control());
-        let stats = emu.stats();
+        type Ready = std::io::Result<(
+            SocketAddr,
+            Option<SocketAddr>,
+            Option<super::gripper_server::GripperControl>,
+            Arc<EmulatorStats>,
+        )>;
+        let (ready_tx, ready_rx) = mpsc::channel::<Ready>();
         let (tx, rx) = tokio::sync::oneshot::channel();
+        // Everything runtime-related happens on the new thread, so `start` also works when
+        // called from inside another tokio runtime.
         let thread = std::thread::Builder::new()
             .name("franka-emulator".into())
             .spawn(move || {
+                let rt = match tokio::runtime::Builder::new_multi_thread()
+                    .worker_threads(1)
+                    .enable_all()
+                    .build()
+                {
+                    Ok(rt) => rt,
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return;
+                    }
+                };
                 rt.block_on(async move {
-                    tokio::select! {
-                        _ = emu.serve() => {}
-                        _ = rx => {}
+                    let emu = match Self::bind(config).await {
+                        Ok(e) => e,
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e));
+                            return;
+                        }
+                    };
+                    let info = (|| {
+                        Ok((
+                            emu.local_addr()?,
+                            emu.gripper.as_ref().map(|g| g.local_addr()).transpose()?,
+                            emu.gripper.as_ref().map(|g| g.control()),
+                            emu.stats(),
+                        ))
+                    })();
+                    let ok = info.is_ok();
+                    let _ = ready_tx.send(info);
+                    if ok {
+                        tokio::select! {
+                            _ = emu.serve() => {}
+                            _ = rx => {}
+                        }
                     }
                 });
                 rt.shutdown_timeout(Duration::from_millis(200));
             })?;
+        let (addr, gripper_addr, gripper, stats) = ready_rx
+            .recv()
+            .map_err(|_| std::io::Error::other("emulator thread died"))??;
         Ok(EmulatorHandle {
             addr,
             gripper_addr,

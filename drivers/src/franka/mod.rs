@@ -9,6 +9,7 @@
 
 pub mod emulator;
 pub mod faults;
+pub mod gripper_client;
 pub mod gripper_server;
 pub mod gripper_sim;
 pub mod physics;
