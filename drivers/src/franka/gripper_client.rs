@@ -124,24 +124,21 @@ impl Gripper {
         let pending: Pending = Arc::new(Mutex::new(HashMap::new()));
         let reader_pending = pending.clone();
         let tcp_task = tokio::spawn(async move {
-            loop {
-                match reader.next(&mut rd).await {
-                    Ok(Some((_, bytes))) => match Response::decode(&bytes) {
-                        Ok((h, r)) => {
-                            let tx = reader_pending
-                                .lock()
-                                .ok()
-                                .and_then(|mut p| p.remove(&h.command_id));
-                            if let Some(tx) = tx {
-                                let _ = tx.send(r);
-                            }
+            while let Ok(Some((_, bytes))) = reader.next(&mut rd).await {
+                match Response::decode(&bytes) {
+                    Ok((h, r)) => {
+                        let tx = reader_pending
+                            .lock()
+                            .ok()
+                            .and_then(|mut p| p.remove(&h.command_id));
+                        if let Some(tx) = tx {
+                            let _ = tx.send(r);
                         }
-                        Err(e) => {
-                            tracing::warn!("gripper: bad response: {e}");
-                            break;
-                        }
-                    },
-                    Ok(None) | Err(_) => break,
+                    }
+                    Err(e) => {
+                        tracing::warn!("gripper: bad response: {e}");
+                        break;
+                    }
                 }
             }
             // Dropping the senders fails every outstanding command with Closed.
@@ -200,7 +197,7 @@ impl Gripper {
                 _,
                 Response::Homing(s) | Response::Grasp(s) | Response::Move(s) | Response::Stop(s),
             ) => *s,
-            (_, other) => return Err(GripperError::Unexpected(Box::new(other.clone()))),
+            (_, other) => return Err(GripperError::Unexpected(Box::new(*other))),
         };
         Ok(status)
     }
