@@ -643,6 +643,9 @@ fn rt_loop(
             // Woken too late (host jitter): re-anchor the schedule instead of running ticks
             // back to back, which would leave the client no time to answer.
             stats.ticks_late.fetch_add(1, Ordering::Relaxed);
+            if now - deadline > period * 5 {
+                tracing::debug!("franka emulator: tick {k} woke {:?} late", now - deadline);
+            }
             start = now - period * (k as u32);
         }
         if reset_after > 0 && k >= reset_after {
@@ -667,9 +670,30 @@ fn rt_loop(
         let chosen = chosen.take();
         let in_motion_before = core.in_motion();
         if in_motion_before && chosen.is_none() {
-            stats.commands_missed.fetch_add(1, Ordering::Relaxed);
+            // Robot time is wall time: if the host woke us late and the client has not
+            // answered the last state for several ms, each of those ms is a missed cycle.
+            let unanswered_ms = (sent_at.elapsed().as_micros() / 1000) as u32;
+            let extra = unanswered_ms.saturating_sub(1);
+            if extra > 0 {
+                core.add_missed_cycles(extra);
+            }
+            stats
+                .commands_missed
+                .fetch_add(1 + u64::from(extra), Ordering::Relaxed);
         }
         if let Some((id, resp)) = core.tick(chosen.as_ref()) {
+            if let Response::Move(status) = &resp {
+                let c = core.motion_counters();
+                tracing::info!(
+                    "franka emulator: motion ended with {}: {} cycles, {} commands, {} missed (max {} in a row); late ticks so far {}",
+                    status.name(),
+                    c.cycles,
+                    c.commands_received,
+                    c.commands_missed,
+                    c.max_consecutive_missed,
+                    stats.ticks_late.load(Ordering::Relaxed)
+                );
+            }
             match &resp {
                 Response::Move(protocol::fci::MoveStatus::Success) => {
                     stats.motions_finished.fetch_add(1, Ordering::Relaxed);

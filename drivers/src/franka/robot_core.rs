@@ -403,19 +403,38 @@ impl RobotCore {
         self.window_len = (self.window_len + 1).min(SUCCESS_WINDOW);
     }
 
+    /// Counts `n` extra cycles without a command in the running motion (used when the host
+    /// woke the emulator late while the last state stayed unanswered: robot time is wall
+    /// time). The reflex itself fires on the next [`RobotCore::tick`].
+    pub fn add_missed_cycles(&mut self, n: u32) {
+        let Some(mut m) = self.motion else { return };
+        m.consecutive_missed = m.consecutive_missed.saturating_add(n);
+        m.counters.commands_missed += u64::from(n);
+        m.counters.max_consecutive_missed =
+            m.counters.max_consecutive_missed.max(m.consecutive_missed);
+        self.motion = Some(m);
+        for _ in 0..n.min(SUCCESS_WINDOW as u32) {
+            self.record(false);
+        }
+    }
+
     /// One millisecond. `command` is the command that answered the previous state in time
     /// (`None`: nothing usable arrived). Returns a deferred TCP response that became due.
     pub fn tick(&mut self, command: Option<&RobotCommand>) -> Option<(u32, Response)> {
         self.state.message_id += 1;
         if let Some((id, left)) = self.recovery {
-            if left <= 1 {
+            if left == 0 {
+                // Answer one tick after the first Idle state went out, so that a client reading
+                // the state right after the reply sees Idle.
                 self.recovery = None;
-                self.state.errors = Errors::empty();
-                self.state.robot_mode = RobotMode::Idle;
                 self.push_deferred(
                     id,
                     Response::AutomaticErrorRecovery(AutomaticErrorRecoveryStatus::Success),
                 );
+            } else if left == 1 {
+                self.recovery = Some((id, 0));
+                self.state.errors = Errors::empty();
+                self.state.robot_mode = RobotMode::Idle;
             } else {
                 self.recovery = Some((id, left - 1));
             }
@@ -612,7 +631,7 @@ mod tests {
         );
         assert_eq!(r.handle(3, &Request::AutomaticErrorRecovery), None);
         let mut got = None;
-        for _ in 0..RECOVERY_CYCLES {
+        for _ in 0..=RECOVERY_CYCLES {
             got = got.or(r.tick(None));
         }
         assert_eq!(
