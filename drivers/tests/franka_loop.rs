@@ -368,3 +368,49 @@ fn broken_peers_give_clear_errors_without_hanging() {
             >= 1
     );
 }
+
+#[test]
+fn duplicated_and_reordered_states_are_tolerated_and_a_reset_is_reported() {
+    let emu = emulator(
+        AcceptVersion::Any,
+        FaultConfig {
+            seed: 3,
+            duplicate_rate: 0.05,
+            reorder_rate: 0.05,
+            ..FaultConfig::default()
+        },
+    );
+    let mut c = Client::connect(&emu.addr.to_string(), config(VersionChoice::V5)).unwrap();
+    run_cycles(&mut c, 1000, 0.0).expect("duplicates and reordering do not abort");
+    let st = c.stats().clone();
+    eprintln!(
+        "out of order {}, duplicates {}, lost {}",
+        st.states_out_of_order, st.states_duplicate, st.states_lost
+    );
+    assert!(st.states_out_of_order > 20, "{st:?}");
+    assert!(st.states_duplicate > 20, "{st:?}");
+    // Nothing was dropped: reordered states are late, not lost.
+    assert_eq!(st.states_lost, 0, "{st:?}");
+    drop(c);
+    std::thread::sleep(Duration::from_millis(100));
+
+    // The robot resets the connection 300 ms after Connect, in the middle of a motion.
+    let emu = emulator(
+        AcceptVersion::Any,
+        FaultConfig {
+            reset_after_ms: 300,
+            ..FaultConfig::default()
+        },
+    );
+    let mut c = Client::connect(&emu.addr.to_string(), quick(VersionChoice::V10)).unwrap();
+    let t0 = Instant::now();
+    let err = run_cycles(&mut c, 5000, 0.0).expect_err("the reset ends the motion");
+    assert!(
+        matches!(
+            err,
+            ClientError::Timeout(_) | ClientError::Closed | ClientError::Io(_)
+        ),
+        "{err:?}"
+    );
+    assert!(t0.elapsed() < Duration::from_secs(3));
+}

@@ -131,8 +131,10 @@ pub struct LoopStats {
     pub states_lost: u64,
     /// States received but superseded by a newer one before we answered.
     pub states_skipped: u64,
-    /// Datagrams older than the newest seen (reordered or duplicated).
+    /// Datagrams that arrived after a newer one (reordered; not counted as lost).
     pub states_out_of_order: u64,
+    /// Datagrams received twice.
+    pub states_duplicate: u64,
     /// Commands sent.
     pub commands_sent: u64,
     /// Commands sent later than `late_threshold` after their state arrived.
@@ -159,6 +161,7 @@ impl Default for LoopStats {
             states_lost: 0,
             states_skipped: 0,
             states_out_of_order: 0,
+            states_duplicate: 0,
             commands_sent: 0,
             commands_late: 0,
             first_id: 0,
@@ -219,6 +222,8 @@ pub struct Client {
     rx: [u8; STATE_MAX_SIZE + 1],
     tx: [u8; COMMAND_MAX_SIZE],
     stats: LoopStats,
+    /// Bit i set: state `newest − i` was received (for loss accounting of late arrivals).
+    recent: u64,
 }
 
 impl Client {
@@ -272,6 +277,7 @@ impl Client {
             rx: [0; STATE_MAX_SIZE + 1],
             tx: [0; COMMAND_MAX_SIZE],
             stats: LoopStats::default(),
+            recent: 0,
         };
         let id = client.send_raw(&Request::Connect(ConnectRequest {
             version: version.as_u16(),
@@ -538,7 +544,15 @@ impl Client {
         let s = RobotState::decode(self.version, self.rx.get(..n).unwrap_or(&[]))?;
         if self.have_state && s.message_id <= self.state.message_id {
             if counting {
-                self.stats.states_out_of_order += 1;
+                // Late arrival: if it fills a gap counted as lost, it was not lost after all.
+                let age = self.state.message_id - s.message_id;
+                if age < 64 && self.recent & (1u64 << age) == 0 {
+                    self.recent |= 1u64 << age;
+                    self.stats.states_lost = self.stats.states_lost.saturating_sub(1);
+                    self.stats.states_out_of_order += 1;
+                } else {
+                    self.stats.states_duplicate += 1;
+                }
             }
             return Ok(false);
         }
@@ -546,8 +560,12 @@ impl Client {
             self.stats.states_received += 1;
             if self.stats.first_id == 0 {
                 self.stats.first_id = s.message_id;
+                self.recent = 1;
             } else if self.have_state {
-                self.stats.states_lost += s.message_id - self.state.message_id - 1;
+                let delta = s.message_id - self.state.message_id;
+                self.stats.states_lost += delta - 1;
+                self.recent = if delta >= 64 { 0 } else { self.recent << delta };
+                self.recent |= 1;
             }
             self.stats.last_id = s.message_id;
         }

@@ -7,6 +7,7 @@
 //!   real-time thread.
 //! - [`gripper_client::Gripper`] and [`gripper_server::GripperServer`]: the hand on TCP 1338.
 
+pub mod client;
 pub mod emulator;
 pub mod faults;
 pub mod gripper_client;
@@ -18,7 +19,5 @@ pub mod robot_core;
 pub mod tcp;
 pub mod urdf;
 
-pub use emulator::{AcceptVersion, Emulator, EmulatorConfig, EmulatorHandle, EmulatorStats};
-pub mod client;
-
 pub use client::{Client, ClientConfig, ClientError, LoopStats, TorqueControl, VersionChoice};
+pub use emulator::{AcceptVersion, Emulator, EmulatorConfig, EmulatorHandle, EmulatorStats};
