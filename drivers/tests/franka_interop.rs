@@ -266,3 +266,44 @@ fn pylibfranka_gripper() {
     assert_eq!(json["grasp_wrong"], false);
     assert_eq!(json["state"]["is_grasped"], true);
 }
+
+#[test]
+fn pylibfranka_setters_and_model_from_our_urdf() {
+    let Some(py) = require_peer("pylibfranka") else {
+        return;
+    };
+    let Some(ip) = in_private_network("pylibfranka_setters_and_model_from_our_urdf") else {
+        return;
+    };
+    let _emu = start(ip, false);
+    let (ok, json, err) = run_peer(&py, "pylibfranka_model.py", &[&ip.to_string()]);
+    assert!(ok, "model run failed: {json} {err}");
+    assert!(
+        json["bad_setter"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("invalid argument"),
+        "{json}"
+    );
+    // Pinocchio inside libfranka, on our generated URDF, at the ready pose: the arm-only
+    // gravity of the reference model (Pinocchio 4.1.0 on example-robot-data's URDF).
+    let expected = [
+        0.0,
+        -1.7713755491348333,
+        -0.6440003196651112,
+        18.573590390949526,
+        0.6338461854898332,
+        1.6936847301040951,
+        0.0,
+    ];
+    let g: Vec<f64> = json["gravity"]
+        .as_array()
+        .expect("gravity array")
+        .iter()
+        .filter_map(serde_json::Value::as_f64)
+        .collect();
+    assert_eq!(g.len(), 7);
+    for (j, (a, b)) in g.iter().zip(expected).enumerate() {
+        assert!((a - b).abs() < 1e-3, "joint {j}: {a} vs {b}");
+    }
+}

@@ -30,6 +30,16 @@ def main() -> int:
         "O_ddP_O": list(s.O_ddP_O),
         "q": list(s.q),
     }
+    # Setters (must be accepted) and one that must be rejected.
+    robot.set_collision_behavior([20.0] * 7, [20.0] * 7, [20.0] * 6, [20.0] * 6)
+    robot.set_joint_impedance([3000.0, 3000.0, 3000.0, 2500.0, 2500.0, 2000.0, 2000.0])
+    robot.set_cartesian_impedance([3000.0, 3000.0, 3000.0, 300.0, 300.0, 300.0])
+    robot.set_load(0.0, [0.0, 0.0, 0.0], [0.0] * 9)
+    try:
+        robot.set_joint_impedance([-1.0] * 7)
+        out["bad_setter"] = "accepted"
+    except fr.CommandException as e:
+        out["bad_setter"] = str(e)
     ctrl = robot.start_torque_control()
     periods = []
     cycles = 0
