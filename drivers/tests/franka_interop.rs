@@ -191,6 +191,22 @@ fn torque_runs(module: &str, script: &str, test: &str) {
     assert!(ok, "{script}: clean run failed: {json} {err}");
     assert_eq!(json["result"], "finished");
     assert_eq!(json["cycles"], 2000);
+    assert!(
+        json["bad_setter"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("invalid argument"),
+        "an invalid setter is rejected: {json}"
+    );
+    if script == "panda_py_torque.py" {
+        assert!(
+            json["load_model"]
+                .as_str()
+                .unwrap_or_default()
+                .contains("error when loading model library"),
+            "v5 LoadModelLibrary answers Error: {json}"
+        );
+    }
     assert_eq!(emu.stats.motions_finished.load(Ordering::Relaxed), 1);
     std::thread::sleep(Duration::from_millis(100));
 

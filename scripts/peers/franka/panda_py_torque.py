@@ -25,6 +25,21 @@ def main() -> int:
     robot = lf.Robot(a.host)
     s = robot.read_once()
     out["first_state"] = {"robot_mode": str(s.robot_mode), "q": list(s.q), "time_ms": s.time.to_msec()}
+    robot.set_collision_behavior([20.0] * 7, [20.0] * 7, [20.0] * 7, [20.0] * 7,
+                                 [20.0] * 6, [20.0] * 6, [20.0] * 6, [20.0] * 6)
+    robot.set_joint_impedance([3000.0, 3000.0, 3000.0, 2500.0, 2500.0, 2000.0, 2000.0])
+    robot.set_cartesian_impedance([3000.0, 3000.0, 3000.0, 300.0, 300.0, 300.0])
+    try:
+        robot.set_cartesian_impedance([-1.0] * 6)
+        out["bad_setter"] = "accepted"
+    except Exception as e:  # noqa: BLE001
+        out["bad_setter"] = str(e)
+    # v5: the emulator has no model library to send; libfranka must report the error.
+    try:
+        robot.load_model()
+        out["load_model"] = "loaded"
+    except Exception as e:  # noqa: BLE001
+        out["load_model"] = str(e)
     n = [0]
 
     def cb(state, period):
