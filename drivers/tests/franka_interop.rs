@@ -323,3 +323,29 @@ fn pylibfranka_setters_and_model_from_our_urdf() {
         assert!((a - b).abs() < 1e-3, "joint {j}: {a} vs {b}");
     }
 }
+
+#[test]
+fn pylibfranka_joint_position_control_with_internal_impedance() {
+    let Some(py) = require_peer("pylibfranka") else {
+        return;
+    };
+    let Some(ip) = in_private_network("pylibfranka_joint_position_control_with_internal_impedance")
+    else {
+        return;
+    };
+    let emu = start(ip, false);
+    let (ok, json, err) = run_peer(
+        &py,
+        "pylibfranka_joint_position.py",
+        &[&ip.to_string(), "0.1"],
+    );
+    assert!(ok, "joint position run failed: {json} {err}");
+    let q0 = json["q0"][6].as_f64().unwrap_or(f64::NAN);
+    let q1 = json["q_end"][6].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        (q1 - q0 - 0.1).abs() < 5e-3,
+        "joint 7 moved {} rad",
+        q1 - q0
+    );
+    assert_eq!(emu.stats.motions_finished.load(Ordering::Relaxed), 1);
+}

@@ -67,10 +67,23 @@ pub struct MotionCounters {
     pub max_consecutive_missed: u32,
 }
 
+/// What drives the joints during a motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Drive {
+    /// External controller: the client's torques.
+    Torque,
+    /// Joint position generator + the robot's joint impedance controller.
+    JointPosition,
+    /// Joint velocity generator + the robot's joint impedance controller.
+    JointVelocity,
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Motion {
     command_id: u32,
     request: MoveRequest,
+    drive: Drive,
+    commands_seen: u64,
     consecutive_missed: u32,
     counters: MotionCounters,
 }
@@ -93,7 +106,18 @@ pub struct RobotCore {
     window_len: usize,
     f_t_ne: [f64; 16],
     ne_t_ee: [f64; 16],
+    k_theta: Joints,
+    q_d: Joints,
+    dq_d: Joints,
+    ddq_d: Joints,
 }
+
+/// Default joint stiffness of the robot's internal joint impedance controller, Nm/rad.
+pub const DEFAULT_K_THETA: Joints = [3000.0, 3000.0, 3000.0, 2500.0, 2500.0, 2000.0, 2000.0];
+/// Nominal joint inertias the internal controller uses for critical damping, kg m².
+const NOMINAL_INERTIA: Joints = [0.53, 1.55, 0.98, 0.96, 0.2, 0.2, 0.05];
+/// Largest distance between the first commanded and the measured position, rad.
+const START_POSE_TOLERANCE: f64 = 1e-2;
 
 impl std::fmt::Debug for RobotCore {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -176,7 +200,12 @@ impl RobotCore {
             window_len: 0,
             f_t_ne: F_T_EE_HAND,
             ne_t_ee: IDENTITY_CM,
+            k_theta: DEFAULT_K_THETA,
+            q_d: [0.0; JOINTS],
+            dq_d: [0.0; JOINTS],
+            ddq_d: [0.0; JOINTS],
         };
+        core.q_d = core.physics.q();
         let s = &mut core.state;
         s.robot_mode = RobotMode::Idle;
         s.motion_generator_mode = MotionGeneratorMode::Idle;
@@ -273,7 +302,11 @@ impl RobotCore {
             }
             Request::SetJointImpedance(k) => {
                 let ok = k.iter().all(|v| (0.0..=14_250.0).contains(v));
-                setter(ok).map(Response::SetJointImpedance)
+                let r = setter(ok);
+                if r == Some(SetterStatus::Success) {
+                    self.k_theta = *k;
+                }
+                r.map(Response::SetJointImpedance)
             }
             Request::SetCartesianImpedance(k) => {
                 let ok = k[..3].iter().all(|v| (0.0..=3000.0).contains(v))
@@ -347,19 +380,32 @@ impl RobotCore {
         {
             return Some(MoveStatus::CommandNotPossibleRejected);
         }
-        // Only torque control (external controller) is modelled.
+        // External torque control, or joint position/velocity generation with the robot's
+        // joint impedance controller. Cartesian generators are not modelled.
         let torque_mg = match self.version {
             Version::V5 | Version::V6 => MoveMotionGeneratorMode::JointVelocity,
             _ => MoveMotionGeneratorMode::None,
         };
-        let mg_ok = m.motion_generator_mode == torque_mg
-            || m.motion_generator_mode == MoveMotionGeneratorMode::JointVelocity;
-        if m.controller_mode != MoveControllerMode::ExternalController
-            || !mg_ok
-            || m.use_async_motion_generator
-        {
+        let drive = match (m.controller_mode, m.motion_generator_mode) {
+            (MoveControllerMode::ExternalController, mg)
+                if mg == torque_mg || mg == MoveMotionGeneratorMode::JointVelocity =>
+            {
+                Drive::Torque
+            }
+            (MoveControllerMode::JointImpedance, MoveMotionGeneratorMode::JointPosition) => {
+                Drive::JointPosition
+            }
+            (MoveControllerMode::JointImpedance, MoveMotionGeneratorMode::JointVelocity) => {
+                Drive::JointVelocity
+            }
+            _ => return Some(MoveStatus::InvalidArgumentRejected),
+        };
+        if m.use_async_motion_generator {
             return Some(MoveStatus::InvalidArgumentRejected);
         }
+        self.q_d = self.physics.q();
+        self.dq_d = [0.0; JOINTS];
+        self.ddq_d = [0.0; JOINTS];
         self.state.reflex_reason = Errors::empty();
         self.tau_d = [0.0; JOINTS];
         self.window_pos = 0;
@@ -368,6 +414,8 @@ impl RobotCore {
         self.motion = Some(Motion {
             command_id,
             request: *m,
+            drive,
+            commands_seen: 0,
             consecutive_missed: 0,
             counters: MotionCounters::default(),
         });
@@ -377,6 +425,8 @@ impl RobotCore {
     fn end_motion(&mut self, m: Motion) {
         self.last_motion = m.counters;
         self.tau_d = [0.0; JOINTS];
+        self.dq_d = [0.0; JOINTS];
+        self.ddq_d = [0.0; JOINTS];
         self.state.robot_mode = RobotMode::Idle;
     }
 
@@ -451,6 +501,12 @@ impl RobotCore {
                     self.apply_command(c);
                 }
                 None => {
+                    if m.drive != Drive::Torque {
+                        // A lost generator packet is extrapolated (constant velocity here).
+                        for j in 0..JOINTS {
+                            self.q_d[j] += self.dq_d[j] * DT;
+                        }
+                    }
                     m.consecutive_missed += 1;
                     m.counters.commands_missed += 1;
                     m.counters.max_consecutive_missed =
@@ -461,6 +517,17 @@ impl RobotCore {
                         self.reflex(ErrorFlag::CommunicationConstraintsViolation);
                     }
                 }
+            }
+        }
+        if let Some(m) = self.motion
+            && m.drive != Drive::Torque
+        {
+            // The robot's joint impedance controller: tau_d = K (q_d - q) - D dq,
+            // critically damped on the nominal inertia.
+            let (q, dq) = (self.physics.q(), self.physics.dq());
+            for j in 0..JOINTS {
+                let d = 2.0 * (self.k_theta[j] * NOMINAL_INERTIA[j]).sqrt();
+                self.tau_d[j] = self.k_theta[j] * (self.q_d[j] - q[j]) - d * dq[j];
             }
         }
         // The robot's own compensation: tau_c = tau_d + tau_f + tau_g.
@@ -484,6 +551,13 @@ impl RobotCore {
     }
 
     fn apply_command(&mut self, c: &RobotCommand) {
+        let Some(mut m) = self.motion else { return };
+        m.commands_seen += 1;
+        self.motion = Some(m);
+        if m.drive != Drive::Torque {
+            self.apply_motion_command(c, m);
+            return;
+        }
         let tau = c.control.tau_j_d;
         if tau.iter().any(|t| !t.is_finite()) {
             self.reflex(ErrorFlag::InstabilityDetected);
@@ -506,6 +580,51 @@ impl RobotCore {
         }
     }
 
+    fn apply_motion_command(&mut self, c: &RobotCommand, m: Motion) {
+        let q = self.physics.q();
+        let mut q_c = [0.0; JOINTS];
+        for j in 0..JOINTS {
+            q_c[j] = match m.drive {
+                Drive::JointVelocity => self.q_d[j] + c.motion.dq_c[j] * DT,
+                _ => c.motion.q_c[j],
+            };
+        }
+        if q_c.iter().any(|v| !v.is_finite()) {
+            self.reflex(ErrorFlag::InstabilityDetected);
+            return;
+        }
+        if m.commands_seen == 1
+            && m.drive == Drive::JointPosition
+            && (0..JOINTS).any(|j| (q_c[j] - q[j]).abs() > START_POSE_TOLERANCE)
+        {
+            self.reflex(ErrorFlag::JointPositionMotionGeneratorStartPoseInvalid);
+            return;
+        }
+        if (0..JOINTS).any(|j| q_c[j] < Q_MIN[j] || q_c[j] > Q_MAX[j]) {
+            self.reflex(ErrorFlag::JointMotionGeneratorPositionLimitsViolation);
+            return;
+        }
+        let mut dq_c = [0.0; JOINTS];
+        for j in 0..JOINTS {
+            dq_c[j] = (q_c[j] - self.q_d[j]) / DT;
+        }
+        if (0..JOINTS).any(|j| dq_c[j].abs() > DQ_MAX[j] + 1e-6) {
+            self.reflex(ErrorFlag::JointMotionGeneratorVelocityLimitsViolation);
+            return;
+        }
+        for j in 0..JOINTS {
+            self.ddq_d[j] = (dq_c[j] - self.dq_d[j]) / DT;
+        }
+        self.q_d = q_c;
+        self.dq_d = dq_c;
+        if c.motion.motion_generation_finished
+            && let Some(m) = self.motion.take()
+        {
+            self.end_motion(m);
+            self.push_deferred(m.command_id, Response::Move(MoveStatus::Success));
+        }
+    }
+
     fn fill_state(&mut self) {
         let q = self.physics.q();
         let dq = self.physics.dq();
@@ -519,10 +638,15 @@ impl RobotCore {
         s.o_t_ee = o_t_ee;
         s.o_t_ee_d = o_t_ee;
         s.o_t_ee_c = o_t_ee;
+        let generating = self.motion.is_some_and(|m| m.drive != Drive::Torque);
+        if !generating {
+            self.q_d = q;
+        }
         s.q = q;
-        s.q_d = q;
+        s.q_d = self.q_d;
         s.dq = dq;
-        s.dq_d = [0.0; JOINTS];
+        s.dq_d = self.dq_d;
+        s.ddq_d = self.ddq_d;
         s.theta = q;
         s.dtheta = dq;
         s.elbow = [q[2], if q[3] < 0.0 { -1.0 } else { 1.0 }];
@@ -678,6 +802,67 @@ mod tests {
         assert_eq!(
             r.handle(3, &Request::SetEeToK(IDENTITY_CM)),
             Some(Response::SetEeToK(SetterStatus::Success))
+        );
+    }
+
+    #[test]
+    fn joint_position_generator_is_tracked_by_the_internal_impedance_controller() {
+        let mut r = core(Version::V5);
+        r.tick(None);
+        let mv = MoveRequest {
+            controller_mode: MoveControllerMode::JointImpedance,
+            motion_generator_mode: MoveMotionGeneratorMode::JointPosition,
+            ..MoveRequest::torque_control(Version::V5)
+        };
+        assert_eq!(
+            r.handle(1, &Request::Move(mv)),
+            Some(Response::Move(MoveStatus::MotionStarted))
+        );
+        r.tick(None);
+        assert_eq!(
+            r.state().motion_generator_mode,
+            MotionGeneratorMode::JointPosition
+        );
+        assert_eq!(r.state().controller_mode, ControllerMode::JointImpedance);
+        let q0 = r.state().q;
+        let n = 1000;
+        let mut out = None;
+        for i in 1..=n {
+            // Cosine profile: +0.1 rad on joint 7 in 1 s.
+            let t = f64::from(i) / f64::from(n);
+            let mut c = RobotCommand::torques(r.state().message_id, [0.0; 7]);
+            c.motion.q_c = q0;
+            c.motion.q_c[6] += 0.05 * (1.0 - (std::f64::consts::PI * t).cos());
+            c.motion.motion_generation_finished = i == n;
+            out = r.tick(Some(&c));
+            if i < n {
+                assert!((r.state().q_d[6] - c.motion.q_c[6]).abs() < 1e-12);
+            }
+        }
+        assert_eq!(out, Some((1, Response::Move(MoveStatus::Success))));
+        for _ in 0..300 {
+            r.tick(None);
+        }
+        assert!(
+            (r.state().q[6] - (q0[6] + 0.1)).abs() < 5e-3,
+            "{}",
+            r.state().q[6]
+        );
+
+        // A first command far from the measured pose is refused by a reflex.
+        r.handle(2, &Request::Move(mv));
+        r.tick(None);
+        let mut c = RobotCommand::torques(r.state().message_id, [0.0; 7]);
+        c.motion.q_c = r.state().q;
+        c.motion.q_c[0] += 0.2;
+        assert_eq!(
+            r.tick(Some(&c)),
+            Some((2, Response::Move(MoveStatus::ReflexAborted)))
+        );
+        assert!(
+            r.state()
+                .reflex_reason
+                .contains(ErrorFlag::JointPositionMotionGeneratorStartPoseInvalid)
         );
     }
 
