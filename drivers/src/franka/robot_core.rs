@@ -582,13 +582,10 @@ impl RobotCore {
 
     fn apply_motion_command(&mut self, c: &RobotCommand, m: Motion) {
         let q = self.physics.q();
-        let mut q_c = [0.0; JOINTS];
-        for j in 0..JOINTS {
-            q_c[j] = match m.drive {
-                Drive::JointVelocity => self.q_d[j] + c.motion.dq_c[j] * DT,
-                _ => c.motion.q_c[j],
-            };
-        }
+        let q_c: Joints = std::array::from_fn(|j| match m.drive {
+            Drive::JointVelocity => self.q_d[j] + c.motion.dq_c[j] * DT,
+            _ => c.motion.q_c[j],
+        });
         if q_c.iter().any(|v| !v.is_finite()) {
             self.reflex(ErrorFlag::InstabilityDetected);
             return;
@@ -604,17 +601,12 @@ impl RobotCore {
             self.reflex(ErrorFlag::JointMotionGeneratorPositionLimitsViolation);
             return;
         }
-        let mut dq_c = [0.0; JOINTS];
-        for j in 0..JOINTS {
-            dq_c[j] = (q_c[j] - self.q_d[j]) / DT;
-        }
+        let dq_c: Joints = std::array::from_fn(|j| (q_c[j] - self.q_d[j]) / DT);
         if (0..JOINTS).any(|j| dq_c[j].abs() > DQ_MAX[j] + 1e-6) {
             self.reflex(ErrorFlag::JointMotionGeneratorVelocityLimitsViolation);
             return;
         }
-        for j in 0..JOINTS {
-            self.ddq_d[j] = (dq_c[j] - self.dq_d[j]) / DT;
-        }
+        self.ddq_d = std::array::from_fn(|j| (dq_c[j] - self.dq_d[j]) / DT);
         self.q_d = q_c;
         self.dq_d = dq_c;
         if c.motion.motion_generation_finished
