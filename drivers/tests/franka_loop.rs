@@ -414,3 +414,30 @@ fn duplicated_and_reordered_states_are_tolerated_and_a_reset_is_reported() {
     );
     assert!(t0.elapsed() < Duration::from_secs(3));
 }
+
+#[test]
+fn datagrams_from_other_senders_are_ignored_during_a_motion() {
+    let emu = emulator(AcceptVersion::Any, FaultConfig::default());
+    let mut c = Client::connect(&emu.addr.to_string(), config(VersionChoice::V10)).unwrap();
+    let port = c.udp_local_addr().unwrap().port();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop2 = stop.clone();
+    // Another process on the robot's own IP floods the client's port with short garbage:
+    // a short datagram from the robot would be a protocol error, but these must not arrive.
+    let spammer = std::thread::spawn(move || {
+        let u = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut sent = 0u32;
+        while !stop2.load(std::sync::atomic::Ordering::Relaxed) && sent < 5000 {
+            let _ = u.send_to(&[0xAB; 17], ("127.0.0.1", port));
+            sent += 1;
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        sent
+    });
+    let r = run_cycles(&mut c, 500, 0.0);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = spammer.join().unwrap();
+    assert!(sent > 100, "the spammer ran: {sent}");
+    r.expect("foreign datagrams do not disturb the loop");
+    assert_eq!(c.stats().states_lost, 0);
+}

@@ -336,6 +336,11 @@ impl Client {
         self.stats = LoopStats::default();
     }
 
+    /// The local address of the UDP state socket.
+    pub fn udp_local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.udp.local_addr()
+    }
+
     /// The newest state received.
     pub fn state(&self) -> &RobotState {
         &self.state
