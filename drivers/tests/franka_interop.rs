@@ -349,3 +349,29 @@ fn pylibfranka_joint_position_control_with_internal_impedance() {
     );
     assert_eq!(emu.stats.motions_finished.load(Ordering::Relaxed), 1);
 }
+
+#[test]
+fn panda_python_gripper_with_concurrent_stop() {
+    let Some(py) = require_peer("panda_py") else {
+        return;
+    };
+    let Some(ip) = in_private_network("panda_python_gripper_with_concurrent_stop") else {
+        return;
+    };
+    let _emu = start(ip, true);
+    let (ok, json, err) = run_peer(
+        &py,
+        "pylibfranka_gripper.py",
+        &[&ip.to_string(), "--object", "0.03", "--peer", "panda"],
+    );
+    assert!(ok, "panda-python gripper run failed: {json} {err}");
+    assert_eq!(json["server_version"], 3);
+    assert_eq!(json["stop"], true);
+    assert!(
+        json["stopped_move"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("aborted"),
+        "{json}"
+    );
+}
