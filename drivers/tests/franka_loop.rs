@@ -441,3 +441,20 @@ fn datagrams_from_other_senders_are_ignored_during_a_motion() {
     r.expect("foreign datagrams do not disturb the loop");
     assert_eq!(c.stats().states_lost, 0);
 }
+
+#[test]
+fn a_second_client_is_refused_while_one_is_connected() {
+    let emu = emulator(AcceptVersion::Any, FaultConfig::default());
+    let mut first = Client::connect(&emu.addr.to_string(), quick(VersionChoice::V10)).unwrap();
+    match Client::connect(&emu.addr.to_string(), quick(VersionChoice::V10)) {
+        Err(ClientError::Closed | ClientError::Io(_) | ClientError::Timeout(_)) => {}
+        other => panic!("second client: {other:?}"),
+    }
+    // The first one is unaffected.
+    assert_eq!(first.read_once().unwrap().robot_mode, RobotMode::Idle);
+    drop(first);
+    std::thread::sleep(Duration::from_millis(100));
+    let mut again = Client::connect(&emu.addr.to_string(), quick(VersionChoice::V5)).unwrap();
+    assert_eq!(again.version(), Version::V5);
+    assert_eq!(again.read_once().unwrap().robot_mode, RobotMode::Idle);
+}
