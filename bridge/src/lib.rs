@@ -2,6 +2,7 @@
 
 pub mod capture;
 pub mod decode;
+pub mod emulate_cmd;
 pub mod model_cmd;
 pub mod rt;
 pub mod sim_cmd;

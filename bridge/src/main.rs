@@ -42,6 +42,11 @@ enum Command {
         #[command(subcommand)]
         command: bridge::sim_cmd::SimCommand,
     },
+    /// Run a device emulator until Ctrl-C.
+    Emulate {
+        #[command(subcommand)]
+        target: bridge::emulate_cmd::EmulateTarget,
+    },
 }
 
 fn parse_u32(s: &str) -> Result<u32, String> {
@@ -103,6 +108,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Sim { command } => {
             bridge::sim_cmd::run(&command)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Emulate { target } => {
+            bridge::emulate_cmd::run(target)?;
             Ok(ExitCode::SUCCESS)
         }
     }
