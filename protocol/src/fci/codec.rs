@@ -343,9 +343,11 @@ impl<'a> FastReader<'a> {
         out
     }
 
-    /// Fills `out` in place with f64 (`F32 = false`) or f32 (`F32 = true`) floats.
+    /// Fills `out` in place with f64 (`F32 = false`) or f32 (`F32 = true`) floats, without a
+    /// finiteness check (the caller
+    /// validated the region with [`all_finite`]).
     #[inline(always)]
-    pub(crate) fn fill<const F32: bool>(&mut self, out: &mut [f64]) {
+    pub(crate) fn fill_raw<const F32: bool>(&mut self, out: &mut [f64]) {
         let width = if F32 { 4 } else { 8 };
         let n = out.len();
         let Some(src) = self.buf.get(self.pos..self.pos + width * n) else {
@@ -353,21 +355,15 @@ impl<'a> FastReader<'a> {
             return;
         };
         self.pos += width * n;
-        let mut all = true;
         if F32 {
             for (x, c) in out.iter_mut().zip(src.chunks_exact(4)) {
-                let v = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-                all &= v.is_finite();
-                *x = f64::from(v);
+                *x = f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
             }
         } else {
             for (x, c) in out.iter_mut().zip(src.chunks_exact(8)) {
-                let v = f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
-                all &= v.is_finite();
-                *x = v;
+                *x = f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
             }
         }
-        self.bad |= !all;
     }
 
     /// `N` bools packed as bits (bit i = byte i).
@@ -463,4 +459,25 @@ impl<'a> FastWriter<'a> {
         }
         self.pos += N;
     }
+}
+
+/// True if every little-endian f64 (`F32 = false`) or f32 (`F32 = true`) in `bytes` is finite
+/// (exponent not all ones). One branch-free pass the compiler vectorises.
+#[inline(always)]
+pub(crate) fn all_finite<const F32: bool>(bytes: &[u8]) -> bool {
+    let mut nonfinite = 0u32;
+    if F32 {
+        const EXP: u32 = 0x7f80_0000;
+        for c in bytes.chunks_exact(4) {
+            let w = u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            nonfinite |= u32::from(w & EXP == EXP);
+        }
+    } else {
+        const EXP: u64 = 0x7ff0_0000_0000_0000;
+        for c in bytes.chunks_exact(8) {
+            let w = u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
+            nonfinite |= u32::from(w & EXP == EXP);
+        }
+    }
+    nonfinite == 0
 }

@@ -5,7 +5,7 @@
 //! - v10: 1377 B, every float f32, plus `accelerometer_top` / `accelerometer_bottom`.
 
 use super::Version;
-use super::codec::{FastReader, FastWriter, Precision, Reader, Writer, ensure_room};
+use super::codec::{FastReader, FastWriter, Precision, Reader, Writer, all_finite, ensure_room};
 use super::errors::FciError;
 use super::modes::{ControllerMode, ERROR_COUNT, Errors, MotionGeneratorMode, RobotMode};
 
@@ -309,53 +309,60 @@ impl RobotState {
     /// (then `out` holds partial data and the checked decoder reports the error).
     #[inline(always)]
     fn decode_fast_into<const F32: bool>(version: Version, bytes: &[u8], out: &mut Self) -> bool {
+        // Every float sits in one block after message_id, plus the success rate at the end.
+        let (float_end, last) = if F32 { (1288, 1373) } else { (2280, 2365) };
+        let floats_ok = bytes.get(8..float_end).is_some_and(all_finite::<F32>)
+            && bytes.get(last..).is_some_and(all_finite::<F32>);
+        if !floats_ok {
+            return false;
+        }
         let mut r = FastReader::new(bytes);
         out.message_id = r.u64();
-        r.fill::<F32>(&mut out.o_t_ee);
-        r.fill::<F32>(&mut out.o_t_ee_d);
-        r.fill::<F32>(&mut out.f_t_ee);
-        r.fill::<F32>(&mut out.ee_t_k);
-        r.fill::<F32>(&mut out.f_t_ne);
-        r.fill::<F32>(&mut out.ne_t_ee);
-        r.fill::<F32>(core::slice::from_mut(&mut out.m_ee));
-        r.fill::<F32>(&mut out.i_ee);
-        r.fill::<F32>(&mut out.f_x_cee);
-        r.fill::<F32>(core::slice::from_mut(&mut out.m_load));
-        r.fill::<F32>(&mut out.i_load);
-        r.fill::<F32>(&mut out.f_x_cload);
-        r.fill::<F32>(&mut out.elbow);
-        r.fill::<F32>(&mut out.elbow_d);
-        r.fill::<F32>(&mut out.tau_j);
-        r.fill::<F32>(&mut out.tau_j_d);
-        r.fill::<F32>(&mut out.dtau_j);
-        r.fill::<F32>(&mut out.q);
-        r.fill::<F32>(&mut out.q_d);
-        r.fill::<F32>(&mut out.dq);
-        r.fill::<F32>(&mut out.dq_d);
-        r.fill::<F32>(&mut out.ddq_d);
-        r.fill::<F32>(&mut out.joint_contact);
-        r.fill::<F32>(&mut out.cartesian_contact);
-        r.fill::<F32>(&mut out.joint_collision);
-        r.fill::<F32>(&mut out.cartesian_collision);
-        r.fill::<F32>(&mut out.tau_ext_hat_filtered);
-        r.fill::<F32>(&mut out.o_f_ext_hat_k);
-        r.fill::<F32>(&mut out.k_f_ext_hat_k);
-        r.fill::<F32>(&mut out.o_dp_ee_d);
-        r.fill::<F32>(&mut out.o_ddp_o);
-        r.fill::<F32>(&mut out.elbow_c);
-        r.fill::<F32>(&mut out.delbow_c);
-        r.fill::<F32>(&mut out.ddelbow_c);
-        r.fill::<F32>(&mut out.o_t_ee_c);
-        r.fill::<F32>(&mut out.o_dp_ee_c);
-        r.fill::<F32>(&mut out.o_ddp_ee_c);
-        r.fill::<F32>(&mut out.theta);
-        r.fill::<F32>(&mut out.dtheta);
+        r.fill_raw::<F32>(&mut out.o_t_ee);
+        r.fill_raw::<F32>(&mut out.o_t_ee_d);
+        r.fill_raw::<F32>(&mut out.f_t_ee);
+        r.fill_raw::<F32>(&mut out.ee_t_k);
+        r.fill_raw::<F32>(&mut out.f_t_ne);
+        r.fill_raw::<F32>(&mut out.ne_t_ee);
+        r.fill_raw::<F32>(core::slice::from_mut(&mut out.m_ee));
+        r.fill_raw::<F32>(&mut out.i_ee);
+        r.fill_raw::<F32>(&mut out.f_x_cee);
+        r.fill_raw::<F32>(core::slice::from_mut(&mut out.m_load));
+        r.fill_raw::<F32>(&mut out.i_load);
+        r.fill_raw::<F32>(&mut out.f_x_cload);
+        r.fill_raw::<F32>(&mut out.elbow);
+        r.fill_raw::<F32>(&mut out.elbow_d);
+        r.fill_raw::<F32>(&mut out.tau_j);
+        r.fill_raw::<F32>(&mut out.tau_j_d);
+        r.fill_raw::<F32>(&mut out.dtau_j);
+        r.fill_raw::<F32>(&mut out.q);
+        r.fill_raw::<F32>(&mut out.q_d);
+        r.fill_raw::<F32>(&mut out.dq);
+        r.fill_raw::<F32>(&mut out.dq_d);
+        r.fill_raw::<F32>(&mut out.ddq_d);
+        r.fill_raw::<F32>(&mut out.joint_contact);
+        r.fill_raw::<F32>(&mut out.cartesian_contact);
+        r.fill_raw::<F32>(&mut out.joint_collision);
+        r.fill_raw::<F32>(&mut out.cartesian_collision);
+        r.fill_raw::<F32>(&mut out.tau_ext_hat_filtered);
+        r.fill_raw::<F32>(&mut out.o_f_ext_hat_k);
+        r.fill_raw::<F32>(&mut out.k_f_ext_hat_k);
+        r.fill_raw::<F32>(&mut out.o_dp_ee_d);
+        r.fill_raw::<F32>(&mut out.o_ddp_o);
+        r.fill_raw::<F32>(&mut out.elbow_c);
+        r.fill_raw::<F32>(&mut out.delbow_c);
+        r.fill_raw::<F32>(&mut out.ddelbow_c);
+        r.fill_raw::<F32>(&mut out.o_t_ee_c);
+        r.fill_raw::<F32>(&mut out.o_dp_ee_c);
+        r.fill_raw::<F32>(&mut out.o_ddp_ee_c);
+        r.fill_raw::<F32>(&mut out.theta);
+        r.fill_raw::<F32>(&mut out.dtheta);
         if version.has_float_state() {
             for a in &mut out.accelerometer_top {
-                r.fill::<F32>(a);
+                r.fill_raw::<F32>(a);
             }
             for a in &mut out.accelerometer_bottom {
-                r.fill::<F32>(a);
+                r.fill_raw::<F32>(a);
             }
         } else {
             out.accelerometer_top = [[0.0; 3]; 6];
@@ -368,7 +375,7 @@ impl RobotState {
         out.errors = Errors::from_bits(r.bool_bits::<ERROR_COUNT>());
         out.reflex_reason = Errors::from_bits(r.bool_bits::<ERROR_COUNT>());
         let robot_mode = RobotMode::from_code(r.u8());
-        r.fill::<F32>(core::slice::from_mut(&mut out.control_command_success_rate));
+        r.fill_raw::<F32>(core::slice::from_mut(&mut out.control_command_success_rate));
         match (modes, robot_mode) {
             ((Ok(mg), Ok(cm)), Ok(rm)) if !r.bad => {
                 out.motion_generator_mode = mg;
