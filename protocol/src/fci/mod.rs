@@ -10,7 +10,8 @@
 //! **1 kHz UDP path (no allocation):**
 //! - [`RobotState::decode`]`(version, &[u8]) -> Result<RobotState, FciError>`: one struct for
 //!   every version (floats held as f64). Exact size required: [`RobotState::size`] is 2373
-//!   (v5–v9) or 1377 (v10).
+//!   (v5–v9) or 1377 (v10). [`RobotState::decode_into`] decodes in place into a reused
+//!   struct (fastest; no 2.5 kB copy).
 //! - [`RobotState::encode`]`(&self, version, &mut [u8]) -> Result<usize, FciError>` (the
 //!   emulator side); v10 narrows to f32.
 //! - [`RobotCommand::encode`]`(&self, version, &mut [u8])` or
