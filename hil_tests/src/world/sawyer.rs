@@ -6,7 +6,8 @@
 //! `right_hand`) gives the wrist a gravity wrench, which the F/T emulator adds to its reading.
 //!
 //! Discretisation: at sub-steps of at most 1 ms the lag is integrated exactly for a held
-//! reference (dq ← r + (dq − r)·e^(−ω·h), ω = 2π·f_RC) and q by the trapezoid rule.
+//! reference (dq ← r + (dq − r)·e^(−ω·h), ω = 2π·f_RC), and q with it
+//! (q ← q + r·h + (dq − r)·(1 − e^(−ω·h))/ω); the reference is re-evaluated every sub-step.
 
 use controllers::model::sawyer;
 use controllers::model::{Jacobian, JointLimits, Joints};
@@ -218,7 +219,14 @@ impl SawyerWorld {
         }
         let n = (dt / self.cfg.max_substep).ceil().clamp(1.0, 1e7) as usize;
         let h = dt / n as f64;
-        let decay = (-std::f64::consts::TAU * self.cfg.bandwidth_hz * h).exp();
+        let omega = std::f64::consts::TAU * self.cfg.bandwidth_hz;
+        let decay = (-omega * h).exp();
+        // ∫₀ʰ e^(−ωt) dt, the exact position increment factor of the lag's transient.
+        let gain = if omega > 0.0 {
+            (1.0 - decay) / omega
+        } else {
+            h
+        };
         for _ in 0..n {
             let mut r = self.reference();
             if let Some(a) = &self.cfg.acceleration_limits {
@@ -227,7 +235,7 @@ impl SawyerWorld {
                 }
             }
             let dq_new = r + (self.dq - r) * decay;
-            let mut q_new = self.q + (self.dq + dq_new) * (0.5 * h);
+            let mut q_new = self.q + r * h + (self.dq - r) * gain;
             let mut dq_new = dq_new;
             for i in 0..7 {
                 if q_new[i] > self.limits.q_max[i] {
