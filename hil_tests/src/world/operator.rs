@@ -185,7 +185,7 @@ impl Default for HandoverConfig {
             turn_duration: 2.0,
             pause: 2.0,
             reach_radius: 0.03,
-            tremor_position: 0.0005,
+            tremor_position: 0.0002,
             tremor_angle: d(0.3),
         }
     }
@@ -261,7 +261,7 @@ impl HandoverOperator {
     /// A partner following `cfg`, its tremor and angle jitter fixed by `seed`.
     pub fn new(cfg: HandoverConfig, seed: u64) -> Self {
         let mut rng = SimRng::new(seed);
-        let pos_tremor = Tremor::new(&mut rng.fork(1), cfg.tremor_position, 1.0, 10.0);
+        let pos_tremor = Tremor::new(&mut rng.fork(1), cfg.tremor_position, 1.0, 8.0);
         let ang_tremor = Tremor::new(&mut rng.fork(2), cfg.tremor_angle, 0.5, 8.0);
         let mut jr = rng.fork(3);
         let targets = (0..cfg.objects.len())
@@ -380,9 +380,12 @@ impl HandoverOperator {
                 HandoverPhase::Returning => {
                     self.current += 1;
                     if self.current < self.cfg.objects.len() {
+                        // The returned object is put down; the next one is picked up.
+                        self.holding = Some(self.current);
                         self.phase = HandoverPhase::Resting;
                         self.phase_end = self.time + self.cfg.pause;
                     } else {
+                        self.holding = None;
                         self.phase = HandoverPhase::Done;
                         self.phase_end = f64::INFINITY;
                     }
