@@ -68,6 +68,9 @@ fn handover_hand_reports_mtw_signals_consistent_with_its_motion() {
         let rel = cfg.r_calib.transpose() * b.orientation;
         let rpy = rpy_from_rotation(&rel);
         assert!((rpy - b.euler).amax() < 1e-12, "k={k}");
+        let q = b.quaternion;
+        let uq = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
+        assert!((uq.to_rotation_matrix().into_inner() - rel).amax() < 1e-12);
         // Gyro: body rate from the finite difference of the orientation.
         let dr = (a.orientation.transpose() * c.orientation
             - c.orientation.transpose() * a.orientation)

@@ -227,6 +227,8 @@ pub struct HandSample {
     pub orientation: Matrix3<f64>,
     /// MTw Euler angles (α roll, β pitch, γ yaw) relative to the calibration frame (rad).
     pub euler: Vector3<f64>,
+    /// The same relative orientation Rz(γ)Ry(β)Rx(α) as a unit quaternion `[w, x, y, z]`.
+    pub quaternion: [f64; 4],
     /// True angular rate in sensor axes (rad/s), what the gyroscopes measure.
     pub angular_rate: Vector3<f64>,
     /// True specific force Rᵀ(a − g) in sensor axes (m/s²), what the accelerometers measure.
@@ -404,8 +406,10 @@ impl HandoverOperator {
         let (e, de, _) = self.angles.eval(t);
         let (te, tde, _) = self.ang_tremor.eval(t);
         let (e, de) = (e + te, de + tde);
-        let r = self.cfg.r_calib * rot_zyx(&e);
+        let rel = rot_zyx(&e);
+        let r = self.cfg.r_calib * rel;
         let acc = a + ta;
+        let quat = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rel));
         HandSample {
             time: t,
             position: p + tp,
@@ -413,6 +417,7 @@ impl HandoverOperator {
             acceleration: acc,
             orientation: r,
             euler: e,
+            quaternion: [quat.w, quat.i, quat.j, quat.k],
             angular_rate: body_rate_zyx(&e, &de),
             specific_force: r.transpose() * (acc - gravity_vector()),
             phase: self.phase,
