@@ -326,3 +326,54 @@ fn sensor_model_filters_at_73_hz_and_is_seeded() {
     assert_eq!(x1, x2);
     assert_ne!(x1, y);
 }
+
+#[test]
+fn an_admittance_controlled_sawyer_is_guided_along_the_whole_path() {
+    use controllers::handover::pinv_apply;
+    use hil_tests::world::sawyer::{SawyerWorld, SawyerWorldConfig, ToolLoad};
+
+    // Sensor 2 cm above right_hand; 0.3 kg tray on it. The controller subtracts the known load
+    // wrench (as a bias-zeroed sensor would) and moves the tool along the measured force.
+    let hand_to_sensor = Isometry3::translation(0.0, 0.0, 0.02);
+    let mut robot = SawyerWorld::new(SawyerWorldConfig::default());
+    robot.set_tool_load(Some(ToolLoad {
+        mass: 0.3,
+        com: Vector3::new(0.0, 0.0, 0.05),
+    }));
+    let (p0, _, _) = robot.tool_kinematics(&hand_to_sensor);
+    let mut op = TransportOperator::new(TransportConfig::default(), 21, &p0);
+    let mut sensor = SensorModel::new(21);
+    let tare = robot.load_wrench_in(&hand_to_sensor);
+    let dt = 0.01;
+    let mut max_force: f64 = 0.0;
+    let mut let_go = None;
+    for k in 0..13000 {
+        let (pose, jb, _) = robot.tool_kinematics(&hand_to_sensor);
+        let s = op.step(dt, &pose);
+        let measured = sensor.sample(&(s.wrench + robot.load_wrench_in(&hand_to_sensor)), dt);
+        let f = measured - tare;
+        max_force = max_force.max(s.wrench.fixed_rows::<3>(0).norm());
+        if !s.holding && let_go.is_none() {
+            let_go = Some(k as f64 * dt);
+        }
+        // Admittance: 0.05 (m/s)/N, 0.5 (rad/s)/(N·m) about the sensor z; roll and pitch held.
+        let v = pose.rotation * (Vector3::new(f[0], f[1], f[2]) * 0.05);
+        let r_err = (pose.rotation * p0.rotation.inverse()).scaled_axis();
+        let w_z = pose.rotation * Vector3::new(0.0, 0.0, f[5] * 0.5);
+        let omega =
+            Vector3::new(-2.0 * r_err.x, -2.0 * r_err.y, 0.0) + Vector3::new(0.0, 0.0, w_z.z);
+        let twist = nalgebra::Vector6::new(v.x, v.y, v.z, omega.x, omega.y, omega.z);
+        let dq = pinv_apply(&jb, &twist, 0.01).unwrap();
+        assert!(robot.command_velocity(&dq));
+        robot.step(dt);
+    }
+    let t = let_go.expect("the hand reached the end of the path and let go");
+    println!("transport: let go at {t:.2} s, peak spring force {max_force:.2} N");
+    assert!(t < 122.5, "the hand never had to wait: let go at {t}");
+    assert!(max_force < 5.0, "peak force {max_force}");
+    let (end, _, _) = robot.tool_kinematics(&hand_to_sensor);
+    assert!(
+        (end.translation.vector - p0.translation.vector).norm() < 0.02,
+        "back at the start"
+    );
+}

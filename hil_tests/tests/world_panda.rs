@@ -335,3 +335,31 @@ fn commanded_torque_moves_the_arm_and_bad_input_is_refused() {
     assert_eq!(w.q()[0], before);
     assert_eq!(*w.dq(), Joints::zeros());
 }
+
+#[test]
+fn joint_pd_settles_off_target_by_the_unknown_payload_weight() {
+    // A user PD controller on top of the robot's own (nominal) gravity compensation: the
+    // unknown 1.5 kg payload leaves a steady-state error K⁻¹·(g_true − g_nominal).
+    let obj = GraspObject::block_1500g();
+    let mut w = PandaWorld::new(PandaWorldConfig::default());
+    w.set_object_between_fingers(Some(obj.clone()));
+    w.gripper_grasp(grasp(obj.width));
+    assert!(run_gripper(&mut w));
+    let q_d = q_ready();
+    w.set_state(&q_d, &Joints::zeros());
+    let k = Joints::from_column_slice(&[600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]);
+    let d = Joints::from_column_slice(&[50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 15.0]);
+    for _ in 0..5000 {
+        let tau = k.component_mul(&(q_d - w.q())) - d.component_mul(w.dq());
+        w.step(&tau, 0.001).unwrap();
+    }
+    assert!(w.dq().amax() < 1e-6, "settled: {}", w.dq());
+    let expected = (w.gravity_true() - w.gravity_nominal()).component_div(&k);
+    let err = q_d - w.q();
+    assert!((err - expected).amax() < 1e-6, "{err} vs {expected}");
+    assert!(
+        err.amax() > 1e-3,
+        "the payload is a visible disturbance: {err}"
+    );
+    assert_eq!(w.limit_violation(), None);
+}

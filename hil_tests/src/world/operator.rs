@@ -522,12 +522,14 @@ impl Default for TransportConfig {
             pause,
         };
         Self {
+            // Relative to the start; from paper B's q0 (tool near (0.45, 0.16, 0.21) m) the
+            // path stays in front of the Sawyer: far points at small |y|, near points at large y.
             waypoints: vec![
-                wp(0.35, 0.0, 0.0, 0.0, 3.0),
-                wp(0.35, 0.5, 0.15, 0.0, 4.0),
-                wp(-0.35, 0.5, 0.25, 0.5, 4.0),
-                wp(-0.65, -0.2, 0.2, 0.5, 3.0),
-                wp(-0.3, -0.5, 0.05, -0.3, 4.0),
+                wp(0.45, -0.1, 0.0, 0.0, 3.0),
+                wp(0.2, -0.5, 0.15, 0.0, 4.0),
+                wp(0.0, 0.1, 0.25, 0.5, 4.0),
+                wp(-0.55, 0.5, 0.2, 0.5, 3.0),
+                wp(-0.1, 0.3, 0.05, -0.3, 4.0),
                 wp(0.0, 0.0, 0.0, 0.0, 3.0),
             ],
             duration: 120.0,
