@@ -363,3 +363,24 @@ fn joint_pd_settles_off_target_by_the_unknown_payload_weight() {
     );
     assert_eq!(w.limit_violation(), None);
 }
+
+#[test]
+fn friction_only_dissipates_energy() {
+    // Friction on, no compensation, τ = 0: the total energy never rises (beyond integration
+    // round-off) and ends clearly below where it started.
+    let mut w = PandaWorld::new(PandaWorldConfig {
+        friction: true,
+        ..passive()
+    });
+    let (k, v) = w.energy();
+    let e0 = k + v;
+    let mut prev = e0;
+    for _ in 0..2000 {
+        w.step(&Joints::zeros(), 0.001).unwrap();
+        let (k, v) = w.energy();
+        assert!(k + v <= prev + 1e-7, "energy rose: {} -> {}", prev, k + v);
+        prev = k + v;
+    }
+    println!("friction dissipated {:.2} J in 2 s", e0 - prev);
+    assert!(e0 - prev > 1.0, "friction dissipated only {} J", e0 - prev);
+}
