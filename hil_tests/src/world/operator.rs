@@ -564,7 +564,7 @@ pub struct TransportSample {
 #[derive(Debug, Clone)]
 pub struct TransportOperator {
     cfg: TransportConfig,
-    /// Segments: (start time on the path clock, move, yaw from, yaw to, move end).
+    /// Segments on the path clock: a move of (x, y, yaw), and z from / to on the same profile.
     segments: Vec<(Move3, f64, f64)>,
     anchor: Vector3<f64>,
     start_rotation: UnitQuaternion<f64>,
