@@ -72,18 +72,30 @@ fn from_socketcan(frame: &socketcan::CanFrame) -> Option<CanFrame> {
     CanFrame::new(id, frame.data()).ok()
 }
 
-fn open(iface: &str, base: u32) -> Result<CanSocket, NetftCanError> {
+/// Opens `iface` receiving only identifiers `base..=base + last_offset`.
+fn open(iface: &str, base: u32, last_offset: u32) -> Result<CanSocket, NetftCanError> {
     let io = |source| NetftCanError::Io {
         iface: iface.to_owned(),
         source,
     };
     let socket = CanSocket::open(iface).map_err(io)?;
-    // Only this sensor's seven identifiers reach us.
-    let filters: Vec<socketcan::CanFilter> = (0..=6)
+    let filters: Vec<socketcan::CanFilter> = (0..=last_offset)
         .map(|o| socketcan::CanFilter::new(base + o, 0x1FFF_FFFF))
         .collect();
     socket.set_filters(&filters).map_err(io)?;
+    drain(&socket);
     Ok(socket)
+}
+
+/// Discards frames queued before the filter took effect (the socket accepts everything between
+/// `open` and `set_filters`).
+fn drain(socket: &CanSocket) {
+    while socket.try_read_frame().is_ok() {}
+}
+
+/// True when `id` is one of the seven identifiers of the sensor at `base`.
+fn in_range(base: u32, id: u32) -> bool {
+    id.checked_sub(base).is_some_and(|offset| offset <= 6)
 }
 
 /// A force/torque sample read over CAN.
@@ -109,7 +121,7 @@ impl NetftCanDriver {
     /// Opens `iface` for the sensor whose DIP switches set base identifier `base`.
     pub fn open(iface: &str, base: u32, timeout: Duration) -> Result<Self, NetftCanError> {
         Ok(Self {
-            socket: open(iface, base)?,
+            socket: open(iface, base, 6)?,
             iface: iface.to_owned(),
             base,
             timeout,
@@ -163,6 +175,9 @@ impl NetftCanDriver {
             let Some(frame) = from_socketcan(&frame) else {
                 continue;
             };
+            if !in_range(self.base, frame.id()) {
+                continue;
+            }
             self.stats.received.fetch_add(1, Ordering::Relaxed);
             let message = match CanMessage::decode(self.base, &frame) {
                 Ok(m) => m,
@@ -221,17 +236,7 @@ pub struct NetftCanEmulator {
 impl NetftCanEmulator {
     /// Opens `iface` and answers for base identifier `base`.
     pub fn open(iface: &str, base: u32) -> Result<Self, NetftCanError> {
-        let socket = CanSocket::open(iface).map_err(|source| NetftCanError::Io {
-            iface: iface.to_owned(),
-            source,
-        })?;
-        let filter = [socketcan::CanFilter::new(base, 0x1FFF_FFFF)];
-        socket
-            .set_filters(&filter)
-            .map_err(|source| NetftCanError::Io {
-                iface: iface.to_owned(),
-                source,
-            })?;
+        let socket = open(iface, base, 0)?;
         Ok(Self {
             socket,
             iface: iface.to_owned(),
@@ -261,6 +266,9 @@ impl NetftCanEmulator {
             let Some(frame) = from_socketcan(&frame) else {
                 continue;
             };
+            if frame.id() != self.base {
+                continue;
+            }
             self.stats.received.fetch_add(1, Ordering::Relaxed);
             let request = match CanMessage::decode(self.base, &frame) {
                 Ok(CanMessage::Request(r)) => r,
