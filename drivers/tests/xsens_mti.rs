@@ -1,0 +1,178 @@
+//! Driver ↔ emulator over a pseudo-terminal: configuration, decoded values, gap detection,
+//! garbage resynchronisation and reconnection after the device disappears.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use drivers::xsens::driver::{MtiDriver, MtiDriverConfig, MtiEvent, MtiSample};
+use drivers::xsens::emulator::{MtiEmulator, MtiEmulatorConfig};
+use drivers::xsens::motion::ConstantRotation;
+use drivers::xsens::quat;
+
+fn source() -> Box<ConstantRotation> {
+    Box::new(ConstantRotation {
+        start: quat::from_zyx(0.2, -0.1, 0.4),
+        rate: [0.3, -0.2, 0.5],
+    })
+}
+
+fn link_path(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("xsens-test-{}-{name}", std::process::id()))
+}
+
+async fn next_sample(d: &mut MtiDriver) -> MtiSample {
+    loop {
+        match tokio::time::timeout(Duration::from_secs(5), d.next()).await {
+            Ok(Some(MtiEvent::Sample(s))) => return s,
+            Ok(Some(_)) => {}
+            other => panic!("no sample: {other:?}"),
+        }
+    }
+}
+
+fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
+    for (x, y) in a.iter().zip(b) {
+        assert!((x - y).abs() <= tol, "{what}: {a:?} vs {b:?}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn decoded_values_gaps_and_garbage() {
+    let emu = MtiEmulator::spawn(MtiEmulatorConfig::default(), source(), None).unwrap();
+    let mut cfg = MtiDriverConfig::new(emu.slave_path().to_string_lossy());
+    cfg.rate_hz = 200;
+    let mut drv = MtiDriver::spawn(cfg);
+    match tokio::time::timeout(Duration::from_secs(5), drv.next()).await {
+        Ok(Some(MtiEvent::Connected(info))) => {
+            assert_eq!(info.device_id, 0x0370_1234);
+            assert_eq!(info.product_code.as_deref(), Some("MTi-300-2A8G4"));
+            assert_eq!(
+                info.firmware.map(|f| (f.major, f.minor, f.revision)),
+                Some((4, 6, 2))
+            );
+        }
+        other => panic!("expected Connected, got {other:?}"),
+    }
+    // Decoded values equal what the emulator sent, within float32 quantisation.
+    for _ in 0..100 {
+        let s = next_sample(&mut drv).await;
+        let c = s.packet_counter.unwrap();
+        let sent = emu.sent(c).expect("emulator logged the sample");
+        assert_eq!(s.sample_time_fine, Some(sent.sample_time_fine));
+        assert_close(&s.quaternion.unwrap(), &sent.quaternion, 1e-6, "quaternion");
+        assert_close(&s.euler_deg.unwrap(), &sent.euler_deg, 2e-4, "euler");
+        assert_close(&s.acceleration.unwrap(), &sent.acceleration, 1e-5, "acc");
+        assert_close(&s.rate_of_turn.unwrap(), &sent.rate_of_turn, 1e-6, "gyro");
+        assert_close(
+            &s.magnetic_field.unwrap(),
+            &sent.magnetic_field,
+            1e-6,
+            "mag",
+        );
+        assert_eq!(s.status_word, Some(0));
+    }
+    // Sample time fine advances by 10000/200 = 50 units per sample at 200 Hz.
+    let a = next_sample(&mut drv).await;
+    let b = next_sample(&mut drv).await;
+    assert_eq!(
+        b.sample_time_fine.unwrap() - a.sample_time_fine.unwrap(),
+        50
+    );
+    assert_eq!(drv.stats().gaps, 0);
+
+    // Gap detection.
+    emu.drop_next(5);
+    let mut found = None;
+    for _ in 0..200 {
+        let s = next_sample(&mut drv).await;
+        if s.missed_before > 0 {
+            found = Some(s);
+            break;
+        }
+    }
+    let s = found.expect("a gap was reported");
+    assert_eq!(s.missed_before, 5);
+    assert_eq!(drv.stats().gaps, 1);
+    assert_eq!(drv.stats().missed_packets, 5);
+
+    // Garbage injection: resynchronised, counted byte for byte, no sample lost.
+    let before = drv.stats();
+    let garbage: Vec<u8> = (0u8..37).map(|i| i.wrapping_mul(7) | 0x01).collect();
+    assert!(!garbage.contains(&0xFA));
+    emu.inject_garbage(&garbage);
+    for _ in 0..40 {
+        let s = next_sample(&mut drv).await;
+        assert_eq!(s.missed_before, 0, "garbage must not cost a sample");
+    }
+    let after = drv.stats();
+    assert_eq!(after.garbage_bytes - before.garbage_bytes, 37);
+    assert_eq!(emu.stats().garbage_bytes, 37);
+    assert_eq!(after.gaps, 1);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reconnects_after_the_device_disappears() {
+    let link = link_path("reconnect");
+    let emu = MtiEmulator::spawn(MtiEmulatorConfig::default(), source(), Some(&link)).unwrap();
+    assert_eq!(std::fs::read_link(&link).unwrap(), emu.slave_path());
+    let mut drv = MtiDriver::spawn(MtiDriverConfig::new(link.to_string_lossy()));
+    let _ = next_sample(&mut drv).await;
+    drop(emu); // the device disappears
+    loop {
+        match tokio::time::timeout(Duration::from_secs(5), drv.next()).await {
+            Ok(Some(MtiEvent::Disconnected { .. })) => break,
+            Ok(Some(_)) => {}
+            other => panic!("expected Disconnected, got {other:?}"),
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let emu2 = MtiEmulator::spawn(
+        MtiEmulatorConfig {
+            device_id: 0x0370_9999,
+            ..Default::default()
+        },
+        source(),
+        Some(&link),
+    )
+    .unwrap();
+    let info = loop {
+        match tokio::time::timeout(Duration::from_secs(10), drv.next()).await {
+            Ok(Some(MtiEvent::Connected(info))) => break info,
+            Ok(Some(_)) => {}
+            other => panic!("expected a reconnection, got {other:?}"),
+        }
+    };
+    assert_eq!(info.device_id, 0x0370_9999);
+    let s = next_sample(&mut drv).await;
+    let sent = emu2.sent(s.packet_counter.unwrap()).unwrap();
+    assert_close(
+        &s.quaternion.unwrap(),
+        &sent.quaternion,
+        1e-6,
+        "after reconnect",
+    );
+    assert!(drv.stats().reconnects >= 1);
+    assert_eq!(drv.stats().connections, 2);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn refused_legacy_configuration_and_device_in_measurement_at_start() {
+    // The device powers up unanswered and streams; the driver still configures it.
+    let emu = MtiEmulator::spawn(
+        MtiEmulatorConfig {
+            answer_legacy_configuration: false,
+            wakeup_window: Duration::from_millis(50),
+            ..Default::default()
+        },
+        source(),
+        None,
+    )
+    .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut cfg = MtiDriverConfig::new(emu.slave_path().to_string_lossy());
+    cfg.outputs.euler = false;
+    let mut drv = MtiDriver::spawn(cfg);
+    let s = next_sample(&mut drv).await;
+    assert!(s.euler_deg.is_none());
+    assert!(s.quaternion.is_some());
+}
