@@ -2,8 +2,11 @@
 //! device emulators on a pseudo-terminal, and the Awinda snapshot → IMU → orientation
 //! pipeline. Codec types come from `protocol::xbus`. See `docs/xsens.md`.
 
+pub mod awinda;
 pub mod driver;
 pub mod emulator;
 pub mod motion;
+pub mod orientation;
 pub mod pty;
 pub mod quat;
+pub mod station_emulator;
