@@ -164,8 +164,14 @@ struct Link<'a> {
     base: LinkStats,
 }
 
-fn open_port(path: &str, baud: u32) -> Result<SerialStream, DriverError> {
+fn open_port(path: &str, baud: u32, rts_cts: bool) -> Result<SerialStream, DriverError> {
+    let flow = if rts_cts {
+        tokio_serial::FlowControl::Hardware
+    } else {
+        tokio_serial::FlowControl::None
+    };
     let port = tokio_serial::new(path, baud)
+        .flow_control(flow)
         .open_native_async()
         .map_err(|e| DriverError::Serial(format!("{path}: {e}")))?;
     // Drain whatever the device sent before we listened.
@@ -568,7 +574,7 @@ async fn mti_session(
     epoch: Instant,
 ) -> (Result<(), DriverError>, bool) {
     let mut framer = Framer::new();
-    let port = match open_port(&cfg.port, cfg.baud) {
+    let port = match open_port(&cfg.port, cfg.baud, false) {
         Ok(p) => p,
         Err(e) => return (Err(e), false),
     };
@@ -692,6 +698,9 @@ pub struct StationDriverConfig {
     pub join_timeout: Duration,
     /// Requested update rate; capped by [`max_update_rate`] for the MTws that joined.
     pub update_rate: Option<u16>,
+    /// RTS/CTS hardware flow control (XDA enables it for Awinda2 stations with firmware
+    /// ≥ 4.2.1 and dongles ≥ 4.3.2 / hardware ≥ 2.3).
+    pub hardware_flow_control: bool,
     /// Request and reconnection timing.
     pub timing: LinkTiming,
 }
@@ -706,6 +715,7 @@ impl StationDriverConfig {
             mtws: 1,
             join_timeout: Duration::from_secs(10),
             update_rate: None,
+            hardware_flow_control: false,
             timing: LinkTiming::default(),
         }
     }
@@ -751,6 +761,14 @@ pub enum StationEvent {
 
 /// A running station driver. Dropping it aborts the task; [`StationDriver::stop`] ends it
 /// cleanly (GoToConfig, radio off).
+///
+/// Session: GoToConfig, ReqDID, ReqProductCode, ReqFWRev, DisableMaster, EnableMaster,
+/// ReqConfiguration polled until the MTws joined, SetOutputConfiguration, GoToMeasurement,
+/// then per-MTw MTData2 (BID = position in the Configuration list).
+/// Inferred: EnableMaster's payload `[00 ch]`; that joined MTws are listed by the 0x0D
+/// Configuration (documented for the data path, not for joining); that the update rate is set
+/// with SetOutputConfiguration `[C8 10 00 rr]` (the station's 0xC1 in recordings) and that
+/// this also makes the station operational; that DisableMaster is empty.
 #[derive(Debug)]
 pub struct StationDriver {
     rx: mpsc::Receiver<StationEvent>,
@@ -816,7 +834,7 @@ async fn station_session(
     stop: watch::Receiver<bool>,
 ) -> (Result<(), DriverError>, bool) {
     let mut framer = Framer::new();
-    let port = match open_port(&cfg.port, cfg.baud) {
+    let port = match open_port(&cfg.port, cfg.baud, cfg.hardware_flow_control) {
         Ok(p) => p,
         Err(e) => return (Err(e), false),
     };
