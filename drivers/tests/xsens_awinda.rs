@@ -422,3 +422,93 @@ fn hostile_snapshot_bytes() {
     assert!(total_invalid > 0);
     assert!(accepted > 0);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn station_restart_is_survived() {
+    let link = std::env::temp_dir().join(format!("xsens-station-{}", std::process::id()));
+    let emu = StationEmulator::spawn(
+        StationEmulatorConfig::with_mtws(1),
+        rotating(1),
+        Some(&link),
+    )
+    .unwrap();
+    let mut dc = StationDriverConfig::new(link.to_string_lossy());
+    dc.timing.data_timeout = Duration::from_millis(500);
+    let mut drv = StationDriver::spawn(dc);
+    loop {
+        if let StationEvent::Data(_) = event(&mut drv).await {
+            break;
+        }
+    }
+    drop(emu);
+    loop {
+        match event(&mut drv).await {
+            StationEvent::Disconnected { .. } => break,
+            StationEvent::Data(_) => {}
+            e => panic!("expected Disconnected, got {e:?}"),
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let _emu2 = StationEmulator::spawn(
+        StationEmulatorConfig::with_mtws(1),
+        rotating(1),
+        Some(&link),
+    )
+    .unwrap();
+    loop {
+        match event(&mut drv).await {
+            StationEvent::Measuring { update_rate } => {
+                assert_eq!(update_rate, 120);
+                break;
+            }
+            StationEvent::Disconnected { .. }
+            | StationEvent::Connected(_)
+            | StationEvent::MtwsJoined(_) => {}
+            e => panic!("unexpected {e:?}"),
+        }
+    }
+    assert!(matches!(event(&mut drv).await, StationEvent::Data(_)));
+    assert_eq!(drv.stats().connections, 2);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cli_read_awinda_calibrates_and_stops() {
+    use drivers::xsens::cli::{AwindaOutput, read_awinda};
+    let emu =
+        StationEmulator::spawn(StationEmulatorConfig::with_mtws(2), rotating(2), None).unwrap();
+    let mut dc = StationDriverConfig::new(emu.slave_path().to_string_lossy());
+    dc.mtws = 2;
+    let mut estimates = Vec::new();
+    let mut stopped = false;
+    tokio::time::timeout(
+        Duration::from_secs(20),
+        read_awinda(
+            dc,
+            OrientationConfig::default(),
+            Some(Duration::from_millis(300)),
+            Some(240),
+            |o| {
+                match o {
+                    AwindaOutput::Estimate(e) => estimates.push(*e),
+                    AwindaOutput::Event(StationEvent::Stopped) => stopped = true,
+                    AwindaOutput::Event(_) => {}
+                }
+                true
+            },
+        ),
+    )
+    .await
+    .unwrap();
+    assert!(stopped);
+    assert!(estimates.len() >= 240);
+    let calibrated: Vec<_> = estimates.iter().filter(|e| e.euler_deg.is_some()).collect();
+    assert!(!calibrated.is_empty());
+    // Right after calibration the angles are near zero and then grow with the rotation.
+    let first = calibrated[0].euler_deg.unwrap();
+    assert!(first.iter().all(|a| a.abs() < 2.0), "{first:?}");
+    assert!(
+        estimates
+            .iter()
+            .all(|e| e.quaternion.iter().all(|v| v.is_finite()))
+    );
+}

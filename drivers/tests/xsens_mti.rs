@@ -176,3 +176,35 @@ async fn refused_legacy_configuration_and_device_in_measurement_at_start() {
     assert!(s.euler_deg.is_none());
     assert!(s.quaternion.is_some());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn device_reset_while_measuring_is_survived() {
+    let emu = MtiEmulator::spawn(MtiEmulatorConfig::default(), source(), None).unwrap();
+    let mut drv = MtiDriver::spawn(MtiDriverConfig::new(emu.slave_path().to_string_lossy()));
+    let _ = next_sample(&mut drv).await;
+    emu.power_cycle();
+    let reason = loop {
+        match tokio::time::timeout(Duration::from_secs(5), drv.next()).await {
+            Ok(Some(MtiEvent::Disconnected { reason })) => break reason,
+            Ok(Some(_)) => {}
+            other => panic!("expected Disconnected, got {other:?}"),
+        }
+    };
+    assert!(reason.contains("reset"), "{reason}");
+    loop {
+        match tokio::time::timeout(Duration::from_secs(5), drv.next()).await {
+            Ok(Some(MtiEvent::Connected(_))) => break,
+            Ok(Some(_)) => {}
+            other => panic!("expected Connected, got {other:?}"),
+        }
+    }
+    let s = next_sample(&mut drv).await;
+    assert_eq!(
+        emu.sent(s.packet_counter.unwrap())
+            .unwrap()
+            .quaternion
+            .map(|v| (v * 1e5).round()),
+        s.quaternion.unwrap().map(|v| (v * 1e5).round())
+    );
+    assert_eq!(drv.stats().connections, 2);
+}

@@ -180,6 +180,12 @@ impl MtiDevice {
         Frame::master(MessageId::WakeUp, Vec::new())
     }
 
+    /// Power-up again: back to WakingUp (the output configuration is kept, as stored
+    /// settings are).
+    pub fn power_cycle(&mut self) {
+        self.state = DeviceState::WakingUp;
+    }
+
     /// Nobody answered WakeUp in time: start measuring with the stored configuration.
     pub fn wakeup_expired(&mut self) {
         if self.state == DeviceState::WakingUp {
@@ -432,6 +438,8 @@ pub struct Faults {
     pub drop_next: u32,
     /// Bytes to write on the line before the next frame (garbage).
     pub garbage: Vec<u8>,
+    /// Power-cycle the device now: it sends WakeUp and restarts its state machine.
+    pub power_cycle: bool,
 }
 
 /// Counters of a running emulator.
@@ -502,6 +510,12 @@ impl MtiEmulator {
     /// Generate the next `n` samples without sending them.
     pub fn drop_next(&self, n: u32) {
         lock(&self.shared.faults).drop_next += n;
+    }
+
+    /// Power-cycle the device: WakeUp, then Measurement with the stored configuration if
+    /// nobody answers within the window.
+    pub fn power_cycle(&self) {
+        lock(&self.shared.faults).power_cycle = true;
     }
 
     /// Write `bytes` on the line before the next frame.
@@ -590,6 +604,12 @@ async fn run_mti(pty: Pty, mut device: MtiDevice, window: Duration, shared: Arc<
                 device.wakeup_expired();
             }
             _ = ticker.tick(), if device.state() == DeviceState::Measurement => {
+                if std::mem::take(&mut lock(&shared.faults).power_cycle) {
+                    device.power_cycle();
+                    write_frame(&pty, &shared, &MtiDevice::wakeup_frame(), reply_patience).await;
+                    wakeup_deadline = Some(tokio::time::Instant::now() + window);
+                    continue;
+                }
                 if let Some((frame, sent)) = device.next_sample() {
                     {
                         let mut log = lock(&shared.sent);

@@ -3,6 +3,7 @@
 //! pipeline. Codec types come from `protocol::xbus`. See `docs/xsens.md`.
 
 pub mod awinda;
+pub mod cli;
 pub mod driver;
 pub mod emulator;
 pub mod motion;
