@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use drivers::xsens::driver::{MtiDriver, MtiDriverConfig, MtiEvent, MtiSample};
+use drivers::xsens::driver::{Direction, MtiDriver, MtiDriverConfig, MtiEvent, MtiSample};
 use drivers::xsens::emulator::{MtiEmulator, MtiEmulatorConfig};
 use drivers::xsens::motion::ConstantRotation;
 use drivers::xsens::quat;
@@ -41,7 +41,8 @@ async fn decoded_values_gaps_and_garbage() {
     let emu = MtiEmulator::spawn(MtiEmulatorConfig::default(), source(), None).unwrap();
     let mut cfg = MtiDriverConfig::new(emu.slave_path().to_string_lossy());
     cfg.rate_hz = 200;
-    let mut drv = MtiDriver::spawn(cfg);
+    let (tap, mut tapped) = tokio::sync::mpsc::channel(100_000);
+    let mut drv = MtiDriver::spawn_with_tap(cfg, Some(tap));
     match tokio::time::timeout(Duration::from_secs(5), drv.next()).await {
         Ok(Some(MtiEvent::Connected(info))) => {
             assert_eq!(info.device_id, 0x0370_1234);
@@ -53,6 +54,17 @@ async fn decoded_values_gaps_and_garbage() {
         }
         other => panic!("expected Connected, got {other:?}"),
     }
+    // The tap saw the configuration exchange in order, with wire bytes.
+    let mut tx_ids = Vec::new();
+    while let Ok(t) = tapped.try_recv() {
+        if t.direction == Direction::Tx {
+            tx_ids.push(t.bytes[2]);
+        }
+    }
+    // (A WakeUp caught at start is answered with 0x3F and GoToConfig repeated.)
+    tx_ids.retain(|id| *id != 0x3F);
+    tx_ids.dedup();
+    assert_eq!(tx_ids, vec![0x30, 0x00, 0x1C, 0x12, 0xC0, 0x10]);
     // Decoded values equal what the emulator sent, within float32 quantisation.
     for _ in 0..100 {
         let s = next_sample(&mut drv).await;

@@ -95,7 +95,33 @@ pub struct LinkStats {
     pub gaps: u64,
     /// Packets missing according to the packet counter (MTi).
     pub missed_packets: u64,
+    /// Frames the tap channel had no room for.
+    pub tap_dropped: u64,
 }
+
+/// Direction of a tapped frame, seen from the bridge.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Direction {
+    /// Device to bridge.
+    Rx,
+    /// Bridge to device.
+    Tx,
+}
+
+/// One raw frame handed to capture: its wire bytes, direction and host monotonic time.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct TappedFrame {
+    /// Host monotonic time, ns since the driver started.
+    pub t_ns: u64,
+    /// Direction.
+    pub direction: Direction,
+    /// The frame's bytes as on the wire (preamble through checksum).
+    pub bytes: Vec<u8>,
+}
+
+/// Where a driver copies every raw frame; a full channel drops frames (counted in
+/// [`LinkStats::tap_dropped`]) and never blocks the driver.
+pub type Tap = mpsc::Sender<TappedFrame>;
 
 /// Identity of the device at the other end.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -162,6 +188,8 @@ struct Link<'a> {
     timing: LinkTiming,
     /// Framer counters of earlier sessions (the framer restarts per session).
     base: LinkStats,
+    tap: Option<Tap>,
+    epoch: Instant,
 }
 
 fn open_port(path: &str, baud: u32, rts_cts: bool) -> Result<SerialStream, DriverError> {
@@ -189,7 +217,21 @@ impl Link<'_> {
         s.oversized = self.base.oversized + f.oversized;
     }
 
+    fn tap(&self, direction: Direction, f: &Frame) {
+        if let Some(tap) = &self.tap {
+            let t = TappedFrame {
+                t_ns: self.epoch.elapsed().as_nanos() as u64,
+                direction,
+                bytes: f.to_bytes().unwrap_or_default(),
+            };
+            if tap.try_send(t).is_err() {
+                lock(self.stats).tap_dropped += 1;
+            }
+        }
+    }
+
     async fn send(&mut self, frame: &Frame) -> Result<(), DriverError> {
+        self.tap(Direction::Tx, frame);
         let bytes = frame
             .to_bytes()
             .map_err(|e| DriverError::Io(e.to_string()))?;
@@ -208,6 +250,7 @@ impl Link<'_> {
         loop {
             if let Some(f) = self.framer.pop() {
                 self.sync_stats();
+                self.tap(Direction::Rx, &f);
                 return Ok(Some(f));
             }
             let n = match tokio::time::timeout_at(deadline, self.port.read(&mut buf)).await {
@@ -533,6 +576,11 @@ pub struct MtiDriver {
 impl MtiDriver {
     /// Starts the driver.
     pub fn spawn(cfg: MtiDriverConfig) -> Self {
+        Self::spawn_with_tap(cfg, None)
+    }
+
+    /// Starts the driver, copying every raw frame to `tap`.
+    pub fn spawn_with_tap(cfg: MtiDriverConfig, tap: Option<Tap>) -> Self {
         let (tx, rx) = mpsc::channel(1024);
         let stats = Arc::new(Mutex::new(LinkStats::default()));
         let epoch = Instant::now();
@@ -544,7 +592,8 @@ impl MtiDriver {
             |reason| MtiEvent::Disconnected { reason },
             move |stats, tx| {
                 let cfg = cfg.clone();
-                async move { mti_session(&cfg, &stats, &tx, epoch).await }
+                let tap = tap.clone();
+                async move { mti_session(&cfg, &stats, &tx, epoch, tap).await }
             },
         ));
         Self { rx, stats, task }
@@ -572,6 +621,7 @@ async fn mti_session(
     stats: &Mutex<LinkStats>,
     tx: &mpsc::Sender<MtiEvent>,
     epoch: Instant,
+    tap: Option<Tap>,
 ) -> (Result<(), DriverError>, bool) {
     let mut framer = Framer::new();
     let port = match open_port(&cfg.port, cfg.baud, false) {
@@ -586,6 +636,8 @@ async fn mti_session(
         stats,
         timing: cfg.timing,
         base: before,
+        tap,
+        epoch,
     };
     let r = mti_configure_and_stream(&mut link, cfg, tx, epoch).await;
     let connected = lock(stats).connections > before.connections;
@@ -780,6 +832,11 @@ pub struct StationDriver {
 impl StationDriver {
     /// Starts the driver.
     pub fn spawn(cfg: StationDriverConfig) -> Self {
+        Self::spawn_with_tap(cfg, None)
+    }
+
+    /// Starts the driver, copying every raw frame to `tap`.
+    pub fn spawn_with_tap(cfg: StationDriverConfig, tap: Option<Tap>) -> Self {
         let (tx, rx) = mpsc::channel(4096);
         let stats = Arc::new(Mutex::new(LinkStats::default()));
         let (stop, stop_rx) = watch::channel(false);
@@ -793,7 +850,8 @@ impl StationDriver {
             move |stats, tx| {
                 let cfg = cfg.clone();
                 let stop_rx = stop_rx.clone();
-                async move { station_session(&cfg, &stats, &tx, epoch, stop_rx).await }
+                let tap = tap.clone();
+                async move { station_session(&cfg, &stats, &tx, epoch, stop_rx, tap).await }
             },
         ));
         Self {
@@ -832,6 +890,7 @@ async fn station_session(
     tx: &mpsc::Sender<StationEvent>,
     epoch: Instant,
     stop: watch::Receiver<bool>,
+    tap: Option<Tap>,
 ) -> (Result<(), DriverError>, bool) {
     let mut framer = Framer::new();
     let port = match open_port(&cfg.port, cfg.baud, cfg.hardware_flow_control) {
@@ -845,6 +904,8 @@ async fn station_session(
         stats,
         timing: cfg.timing,
         base: before,
+        tap,
+        epoch,
     };
     let r = station_run(&mut link, cfg, tx, epoch, stop).await;
     let connected = lock(stats).connections > before.connections;

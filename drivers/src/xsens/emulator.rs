@@ -623,7 +623,9 @@ async fn run_mti(pty: Pty, mut device: MtiDevice, window: Duration, shared: Arc<
                     if drop_it {
                         lock(&shared.stats).dropped_samples += 1;
                     } else {
-                        write_frame(&pty, &shared, &frame, Duration::ZERO).await;
+                        // Short patience: a slow reader keeps whole frames; nobody reading
+                        // costs at most this per tick.
+                        write_frame(&pty, &shared, &frame, Duration::from_millis(20)).await;
                     }
                 }
             }
