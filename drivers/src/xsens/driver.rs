@@ -994,7 +994,13 @@ async fn station_run(
         let deadline = tokio::time::Instant::now() + cfg.timing.data_timeout;
         let frame = tokio::select! {
             f = link.next_frame(deadline) => f?,
-            _ = stop.changed() => continue,
+            changed = stop.changed() => {
+                if changed.is_err() {
+                    // The handle is gone: nobody to report to.
+                    return Ok(());
+                }
+                continue;
+            }
         };
         let Some(f) = frame else {
             return Err(DriverError::Silent(cfg.timing.data_timeout));
