@@ -220,3 +220,83 @@ async fn device_reset_while_measuring_is_survived() {
     );
     assert_eq!(drv.stats().connections, 2);
 }
+
+/// The habits of mtdevice.py (spec, part C): it drains input before each write, repeats
+/// requests, and walks a fixed list of ids during `-i`, treating Error 4 as "unsupported".
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn real_client_habits_drain_retry_and_unsupported_ids() {
+    use protocol::xbus::{Frame, Framer, MessageId};
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    use tokio_serial::SerialPortBuilderExt;
+
+    let emu = MtiEmulator::spawn(
+        MtiEmulatorConfig {
+            wakeup_window: Duration::from_millis(50),
+            ..Default::default()
+        },
+        source(),
+        None,
+    )
+    .unwrap();
+    // Let it power up unanswered and stream, as when mtdevice.py opens the port late.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let mut port = tokio_serial::new(emu.slave_path().to_string_lossy(), 115_200)
+        .open_native_async()
+        .unwrap();
+    let mut framer = Framer::new();
+    let mut buf = [0u8; 4096];
+    // Drain for 0.2 s: streaming data arrives.
+    let mut drained = 0;
+    let until = tokio::time::Instant::now() + Duration::from_millis(200);
+    while let Ok(Ok(n)) = tokio::time::timeout_at(until, port.read(&mut buf)).await {
+        framer.push_all(&buf[..n], |f| {
+            // The power-up WakeUp is still queued on the line, then data.
+            assert!(matches!(
+                f.message_id,
+                MessageId::MtData2 | MessageId::WakeUp
+            ));
+            drained += 1;
+        });
+    }
+    assert!(drained > 5, "the device streams before configuration");
+    // mtdevice.py's `-i` wire order, each request answered by id+1 or Error 4, once.
+    let order = [
+        0x30u8, 0x30, 0x0C, 0x00, 0x1C, 0x1E, 0x12, 0x18, 0xDA, 0x48, 0x84, 0xDC, 0x2C, 0x0C, 0xC0,
+        0x8E, 0x04, 0xEC, 0xEC, 0xD0, 0x86, 0xD2, 0x6E, 0x76, 0x62, 0x64, 0x60,
+    ];
+    let mut unsupported = Vec::new();
+    for id in order {
+        let req = Frame::master(MessageId::from_raw(id), Vec::new());
+        port.write_all(&req.to_bytes().unwrap()).await.unwrap();
+        let reply = loop {
+            let n = tokio::time::timeout(Duration::from_millis(200), port.read(&mut buf))
+                .await
+                .expect("a reply within mtdevice.py's 0.2 s")
+                .unwrap();
+            let mut got = None;
+            framer.push_all(&buf[..n], |f| {
+                if f.message_id != MessageId::MtData2 && got.is_none() {
+                    got = Some(f);
+                }
+            });
+            if let Some(f) = got {
+                break f;
+            }
+        };
+        if reply.message_id == MessageId::Error {
+            assert_eq!(reply.payload, vec![4], "id {id:#04x}");
+            unsupported.push(id);
+        } else {
+            assert_eq!(reply.message_id.raw(), id + 1, "id {id:#04x}");
+        }
+        if id == 0x0C {
+            assert_eq!(reply.payload.len(), 118);
+        }
+    }
+    assert_eq!(
+        unsupported,
+        vec![
+            0xDC, 0x2C, 0x8E, 0xEC, 0xEC, 0xD0, 0x86, 0xD2, 0x6E, 0x76, 0x62, 0x64, 0x60
+        ]
+    );
+}
