@@ -268,8 +268,9 @@ fn gaps_and_retransmissions() {
 }
 
 /// Runs the whole pipeline (emulator → bytes → decoder → VQF) on a hand motion and returns
-/// (RMS, max) of the orientation error in degrees after calibration.
-fn hand_motion_error(radio: RadioModel, use_mag: bool) -> (f64, f64) {
+/// (RMS, max) of the orientation error in degrees after calibration, and the RMS of the
+/// absolute inclination (tilt) error, which needs no calibration.
+fn hand_motion_error(radio: RadioModel, use_mag: bool) -> (f64, f64, f64) {
     let rate = 100u16;
     let motion = HandMotion {
         rest: 8.0,
@@ -287,6 +288,7 @@ fn hand_motion_error(radio: RadioModel, use_mag: bool) -> (f64, f64) {
     let mut calib_truth = None;
     let mut first_frame = None;
     let (mut sum_sq, mut max, mut n) = (0.0f64, 0.0f64, 0u64);
+    let (mut tilt_sq, mut tilt_n) = (0.0f64, 0u64);
     let total_frames = 48 * u32::from(rate);
     for _ in 0..total_frames {
         let frames = st.next_frame();
@@ -298,6 +300,15 @@ fn hand_motion_error(radio: RadioModel, use_mag: bool) -> (f64, f64) {
                 let first = *first_frame.get_or_insert(e.frame - 1);
                 let t = (e.frame - first) as f64 / f64::from(rate);
                 let q_true = truth[&(e.frame as u32)];
+                if t >= 7.5 {
+                    // Gravity direction in the body frame, estimated vs true.
+                    let up_est = quat::rotate_inv(e.quaternion, [0.0, 0.0, 1.0]);
+                    let up_true = quat::rotate_inv(q_true, [0.0, 0.0, 1.0]);
+                    let dot: f64 = up_est.iter().zip(up_true).map(|(a, b)| a * b).sum();
+                    let tilt = dot.clamp(-1.0, 1.0).acos().to_degrees();
+                    tilt_sq += tilt * tilt;
+                    tilt_n += 1;
+                }
                 if calib_truth.is_none() && t >= 7.5 {
                     pipe.calibrate();
                     calib_truth = Some(q_true);
@@ -314,7 +325,11 @@ fn hand_motion_error(radio: RadioModel, use_mag: bool) -> (f64, f64) {
         }
     }
     assert!(n > 3000, "evaluated {n} estimates");
-    ((sum_sq / n as f64).sqrt(), max)
+    (
+        (sum_sq / n as f64).sqrt(),
+        max,
+        (tilt_sq / tilt_n.max(1) as f64).sqrt(),
+    )
 }
 
 #[test]
@@ -326,12 +341,19 @@ fn orientation_accuracy_on_a_hand_motion() {
         retransmit_delay: (2, 300),
         rssi_dbm: -75.0,
     };
-    let (rms, max) = hand_motion_error(clean, true);
-    println!("orientation error, no radio loss, 9D: RMS {rms:.3} deg, max {max:.3} deg");
-    let (rms_l, max_l) = hand_motion_error(lossy, true);
-    println!("orientation error, 10% radio loss, 9D: RMS {rms_l:.3} deg, max {max_l:.3} deg");
-    let (rms6, max6) = hand_motion_error(clean, false);
-    println!("orientation error, no radio loss, 6D: RMS {rms6:.3} deg, max {max6:.3} deg");
+    let (rms, max, tilt) = hand_motion_error(clean, true);
+    println!(
+        "orientation error, no radio loss, 9D: RMS {rms:.3} deg, max {max:.3} deg, tilt RMS {tilt:.3} deg"
+    );
+    let (rms_l, max_l, tilt_l) = hand_motion_error(lossy, true);
+    println!(
+        "orientation error, 10% radio loss, 9D: RMS {rms_l:.3} deg, max {max_l:.3} deg, tilt RMS {tilt_l:.3} deg"
+    );
+    let (rms6, max6, tilt6) = hand_motion_error(clean, false);
+    println!(
+        "orientation error, no radio loss, 6D: RMS {rms6:.3} deg, max {max6:.3} deg, tilt RMS {tilt6:.3} deg"
+    );
+    assert!(tilt < 1.0 && tilt_l < 1.0 && tilt6 < 1.0);
     assert!(rms < 1.0 && max < 2.5, "clean: {rms} / {max}");
     assert!(rms_l < 1.0 && max_l < 2.5, "lossy: {rms_l} / {max_l}");
     assert!(rms6 < 1.0 && max6 < 2.5, "6D: {rms6} / {max6}");
