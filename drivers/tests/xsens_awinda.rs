@@ -7,7 +7,9 @@ use std::time::Duration;
 
 use drivers::xsens::awinda::{AwindaDecoder, MtwDecoder, SampleKind};
 use drivers::xsens::driver::{MtwData, StationDriver, StationDriverConfig, StationEvent};
-use drivers::xsens::motion::{ConstantRotation, HandMotion, Noise, OrientationSource};
+use drivers::xsens::motion::{
+    ConstantRotation, HandMotion, MagneticDisturbance, Noise, OrientationSource,
+};
 use drivers::xsens::orientation::{AwindaPipeline, OrientationConfig, OrientationTracker};
 use drivers::xsens::quat;
 use drivers::xsens::station_emulator::{
@@ -271,13 +273,30 @@ fn gaps_and_retransmissions() {
 /// (RMS, max) of the orientation error in degrees after calibration, and the RMS of the
 /// absolute inclination (tilt) error, which needs no calibration.
 fn hand_motion_error(radio: RadioModel, use_mag: bool) -> (f64, f64, f64) {
+    hand_motion_error_with(radio, use_mag, None)
+}
+
+/// As [`hand_motion_error`], optionally with a magnetic disturbance (start, end, field).
+fn hand_motion_error_with(
+    radio: RadioModel,
+    use_mag: bool,
+    disturbance: Option<(f64, f64, [f64; 3])>,
+) -> (f64, f64, f64) {
     let rate = 100u16;
     let motion = HandMotion {
         rest: 8.0,
         phase: 0.0,
         base: quat::from_zyx(0.15, -0.1, 0.3),
     };
-    let mut st = measuring_station(1, rate, radio, vec![Box::new(motion)]);
+    let source: Box<dyn OrientationSource> = match disturbance {
+        None => Box::new(motion),
+        Some((a, b, field)) => Box::new(MagneticDisturbance {
+            inner: motion,
+            during: (a, b),
+            field,
+        }),
+    };
+    let mut st = measuring_station(1, rate, radio, vec![source]);
     let mut framer = Framer::new();
     let cfg = OrientationConfig {
         use_magnetometer: use_mag,
@@ -354,6 +373,22 @@ fn orientation_accuracy_on_a_hand_motion() {
         "orientation error, no radio loss, 6D: RMS {rms6:.3} deg, max {max6:.3} deg, tilt RMS {tilt6:.3} deg"
     );
     assert!(tilt < 1.0 && tilt_l < 1.0 && tilt6 < 1.0);
+    // A 10 s disturbance of 0.5 a.u. (half the Earth field) horizontally, as steel near
+    // the hand would cause: VQF's rejection keeps 9D close to 6D.
+    let dist = Some((20.0, 30.0, [0.5, 0.0, 0.0]));
+    let (rms_d, max_d, _) = hand_motion_error_with(clean, true, dist);
+    println!(
+        "orientation error, 10 s magnetic disturbance, 9D: RMS {rms_d:.3} deg, max {max_d:.3} deg"
+    );
+    let (rms_d6, max_d6, _) = hand_motion_error_with(clean, false, dist);
+    println!(
+        "orientation error, 10 s magnetic disturbance, 6D: RMS {rms_d6:.3} deg, max {max_d6:.3} deg"
+    );
+    assert!(rms_d6 < 1.0, "6D ignores the magnetometer: {rms_d6}");
+    assert!(
+        rms_d < 5.0 && max_d < 15.0,
+        "disturbed 9D: {rms_d} / {max_d}"
+    );
     assert!(rms < 1.0 && max < 2.5, "clean: {rms} / {max}");
     assert!(rms_l < 1.0 && max_l < 2.5, "lossy: {rms_l} / {max_l}");
     assert!(rms6 < 1.0 && max6 < 2.5, "6D: {rms6} / {max6}");

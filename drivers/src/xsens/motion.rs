@@ -139,6 +139,31 @@ impl OrientationSource for HandMotion {
     }
 }
 
+/// Another source with a magnetic disturbance (reference frame, a.u.) added between two
+/// times, e.g. steel of the robot near the hand.
+#[derive(Debug, Clone, Copy)]
+pub struct MagneticDisturbance<S> {
+    /// The undisturbed motion.
+    pub inner: S,
+    /// Start and end of the disturbance (s).
+    pub during: (f64, f64),
+    /// Field added in the reference frame (a.u.).
+    pub field: Vec3,
+}
+
+impl<S: OrientationSource> OrientationSource for MagneticDisturbance<S> {
+    fn sample(&mut self, t: f64) -> MotionSample {
+        let mut m = self.inner.sample(t);
+        if t >= self.during.0 && t < self.during.1 {
+            let d = quat::rotate_inv(m.orientation, self.field);
+            for (a, b) in m.magnetic_field.iter_mut().zip(d) {
+                *a += b;
+            }
+        }
+        m
+    }
+}
+
 /// A small seeded random generator (SplitMix64) with Gaussian samples, so emulator noise is
 /// reproducible without a dependency.
 #[derive(Debug, Clone)]
