@@ -386,7 +386,7 @@ fn orientation_accuracy_on_a_hand_motion() {
     );
     assert!(rms_d6 < 1.0, "6D ignores the magnetometer: {rms_d6}");
     assert!(
-        rms_d < 5.0 && max_d < 15.0,
+        rms_d < 2.0 && max_d < 5.0,
         "disturbed 9D: {rms_d} / {max_d}"
     );
     assert!(rms < 1.0 && max < 2.5, "clean: {rms} / {max}");
