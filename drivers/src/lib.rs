@@ -6,3 +6,4 @@ pub mod franka;
 pub mod netft;
 pub mod netft_can;
 pub mod sawyer;
+pub mod xsens;
