@@ -1,7 +1,11 @@
 //! The bridge's library: everything the `bridge` binary does, so that tests can call it.
 
 pub mod capture;
+pub mod config;
 pub mod decode;
+pub mod emulate_sensors;
 pub mod model_cmd;
 pub mod rt;
+pub mod run;
+pub mod safety;
 pub mod sim_cmd;

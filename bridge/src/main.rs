@@ -42,6 +42,31 @@ enum Command {
         #[command(subcommand)]
         command: bridge::sim_cmd::SimCommand,
     },
+    /// Run a controller closed loop on real hardware or emulators (paper B transport on Sawyer).
+    Run {
+        /// The configuration file (TOML), e.g. configs/transport-sawyer-emulated.toml.
+        #[arg(long)]
+        config: std::path::PathBuf,
+        /// Ramp down and stop after this many seconds (default: until Ctrl-C / SIGTERM).
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Capture file (.mcap) or directory, instead of the configuration's `capture.path`.
+        #[arg(long)]
+        capture: Option<std::path::PathBuf>,
+    },
+    /// Run a device emulator on this machine until Ctrl-C.
+    Emulate {
+        #[command(subcommand)]
+        device: EmulateDevice,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum EmulateDevice {
+    /// ATI Net F/T (UDP RDT, TCP, HTTP).
+    Netft(bridge::emulate_sensors::NetftEmulateArgs),
+    /// Rethink Sawyer behind the project's UDP interface.
+    Sawyer(bridge::emulate_sensors::SawyerEmulateArgs),
 }
 
 fn parse_u32(s: &str) -> Result<u32, String> {
@@ -103,6 +128,29 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Sim { command } => {
             bridge::sim_cmd::run(&command)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Run {
+            config,
+            seconds,
+            capture,
+        } => {
+            let opts = bridge::run::RunOptions {
+                seconds,
+                capture_path: capture,
+                command_line: std::env::args().collect::<Vec<_>>().join(" "),
+                ..bridge::run::RunOptions::default()
+            };
+            let report = bridge::run::run_file(&config, opts)?;
+            println!("{}", report.summary_text());
+            Ok(ExitCode::from(report.exit_code()))
+        }
+        Command::Emulate { device } => {
+            let rt = tokio::runtime::Runtime::new()?;
+            match device {
+                EmulateDevice::Netft(a) => rt.block_on(bridge::emulate_sensors::run_netft(a))?,
+                EmulateDevice::Sawyer(a) => rt.block_on(bridge::emulate_sensors::run_sawyer(a))?,
+            }
             Ok(ExitCode::SUCCESS)
         }
     }

@@ -39,6 +39,7 @@ named! {
     pb::LoopTiming => "hrc.capture.v1.LoopTiming",
     pb::RunInfo => "hrc.capture.v1.RunInfo",
     pb::Signals => "hrc.capture.v1.Signals",
+    pb::TransportCycle => "hrc.capture.v1.TransportCycle",
     foxglove::FrameTransform => "foxglove.FrameTransform",
 }
 

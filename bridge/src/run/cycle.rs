@@ -1,0 +1,235 @@
+//! One cycle of the Sawyer transport loop, factored out of the RT thread so that tests can call
+//! it: read the latest-value slots, supervise, step the controller, hand the command over,
+//! push a log record. Allocation-free and non-blocking.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use controllers::model::Joints;
+use controllers::transport::{TransportController, TransportInput, TransportOutput};
+
+use crate::rt::{LoopStats, RingWriter, SlotReader, SlotWriter, Wake, monotonic_ns};
+use crate::safety::{Decision, Inputs, Mode, RobotFlags, StopReason, Supervisor};
+
+/// The robot's latest joint state as published by the Sawyer task.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RobotSample {
+    /// Joint positions (rad).
+    pub q: [f64; 7],
+    /// Joint velocities (rad/s).
+    pub dq: [f64; 7],
+    /// Enabled / e-stop / error at the time of the sample.
+    pub flags: RobotFlags,
+}
+
+/// The latest force/torque reading as published by the Net F/T task: Fx Fy Fz (N), Tx Ty Tz (N·m).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WrenchSample {
+    /// Force then torque, sensor frame.
+    pub wrench: [f64; 6],
+}
+
+/// A joint-velocity command handed from the RT thread to the Sawyer task.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct VelocityCommand {
+    /// Joint velocities (rad/s), `right_j0..right_j6`.
+    pub velocity: [f64; 7],
+}
+
+/// What the RT thread logs per cycle (copied into the ring; the capture thread encodes it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleRecord {
+    /// Cycle index, from 1.
+    pub cycle: u64,
+    /// When the cycle's work started (monotonic ns).
+    pub now_ns: u64,
+    /// The deadline it woke for.
+    pub deadline_ns: u64,
+    /// Wake-up lateness (ns).
+    pub lateness_ns: u64,
+    /// Wake-up to command handed over (ns).
+    pub compute_ns: u64,
+    /// Whole periods skipped before this cycle.
+    pub missed_periods: u64,
+    /// Time step given to the controller (s).
+    pub dt: f64,
+    /// Joint positions used.
+    pub q: [f64; 7],
+    /// Joint velocities used.
+    pub dq: [f64; 7],
+    /// Wrench used.
+    pub wrench: [f64; 6],
+    /// Age of the F/T sample (ns; `u64::MAX` never arrived).
+    pub netft_age_ns: u64,
+    /// Age of the joint state (ns; `u64::MAX` never arrived).
+    pub robot_age_ns: u64,
+    /// Sequence number of the F/T slot sample.
+    pub netft_seq: u64,
+    /// Sequence number of the joint-state slot sample.
+    pub robot_seq: u64,
+    /// The controller's output, when it ran.
+    pub output: Option<TransportOutput>,
+    /// The command sent to the robot, if any.
+    pub sent: Option<[f64; 7]>,
+    /// Supervisor mode after this cycle.
+    pub mode: Mode,
+    /// A safe stop triggered in this cycle.
+    pub triggered: Option<StopReason>,
+}
+
+/// The RT thread's ends of every channel.
+#[derive(Debug)]
+pub struct CycleIo {
+    /// Latest F/T sample.
+    pub netft: SlotReader<WrenchSample>,
+    /// Latest joint state.
+    pub robot: SlotReader<RobotSample>,
+    /// Command hand-over to the Sawyer task.
+    pub command: SlotWriter<VelocityCommand>,
+    /// Wakes the Sawyer task after a new command (no allocation, never blocks).
+    pub command_ready: Arc<tokio::sync::Notify>,
+    /// Log records to the capture thread.
+    pub log: RingWriter<CycleRecord>,
+    /// Set by the signal handler (Ctrl-C, SIGTERM).
+    pub operator_stop: Arc<AtomicBool>,
+}
+
+/// What one cycle did, for the loop's control flow.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleOutcome {
+    /// The supervisor has finished its safe stop; the loop should end.
+    pub stopped: bool,
+    /// A stop triggered in this cycle.
+    pub triggered: Option<StopReason>,
+}
+
+/// State of the transport loop across cycles.
+#[derive(Debug)]
+pub struct TransportLoop {
+    controller: TransportController,
+    supervisor: Supervisor,
+    stats: LoopStats,
+    cycle: u64,
+    period_ns: u64,
+    prev_deadline_ns: Option<u64>,
+    end_of_run_ns: Option<u64>,
+    stop_reason: Option<StopReason>,
+}
+
+impl TransportLoop {
+    /// A loop with period `period_ns`, ending with a ramp-down at `end_of_run_ns` if given.
+    pub fn new(
+        controller: TransportController,
+        supervisor: Supervisor,
+        period_ns: u64,
+        end_of_run_ns: Option<u64>,
+    ) -> Self {
+        Self {
+            controller,
+            supervisor,
+            stats: LoopStats::new(period_ns),
+            cycle: 0,
+            period_ns,
+            prev_deadline_ns: None,
+            end_of_run_ns,
+            stop_reason: None,
+        }
+    }
+
+    /// Cycles run so far.
+    pub fn cycles(&self) -> u64 {
+        self.cycle
+    }
+
+    /// Timing statistics so far.
+    pub fn stats(&self) -> &LoopStats {
+        &self.stats
+    }
+
+    /// The first stop reason, once a safe stop was triggered.
+    pub fn stop_reason(&self) -> Option<StopReason> {
+        self.stop_reason
+    }
+
+    /// The supervisor.
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.supervisor
+    }
+
+    /// One cycle after the timer woke with `wake`. Allocation-free; never blocks.
+    pub fn step(&mut self, io: &mut CycleIo, wake: Wake) -> CycleOutcome {
+        let start = monotonic_ns();
+        let ft = *io.netft.latest();
+        let rb = *io.robot.latest();
+        let netft_age = ft.age_ns(start);
+        let robot_age = rb.age_ns(start);
+        let dt = match self.prev_deadline_ns {
+            Some(p) if wake.deadline_ns > p => (wake.deadline_ns - p) as f64 * 1e-9,
+            _ => self.period_ns as f64 * 1e-9,
+        };
+        self.prev_deadline_ns = Some(wake.deadline_ns);
+        let inputs = Inputs {
+            now_ns: start,
+            netft_age_ns: netft_age,
+            robot_age_ns: robot_age,
+            q: rb.value.q,
+            dq: rb.value.dq,
+            wrench: ft.value.wrench,
+            robot: rb.value.flags,
+            operator_stop: io.operator_stop.load(Ordering::Relaxed),
+            end_of_run: self.end_of_run_ns.is_some_and(|e| start >= e),
+        };
+        let fault = self.supervisor.check_inputs(&inputs);
+        let output = (self.supervisor.is_running() && fault.is_none()).then(|| {
+            self.controller.step(&TransportInput {
+                dt,
+                q: Joints::from(rb.value.q),
+                dq: Joints::from(rb.value.dq),
+                wrench: ft.value.wrench,
+            })
+        });
+        let command: Option<[f64; 7]> = output.map(|o| o.dq_command.into());
+        let Decision {
+            command: sent,
+            triggered,
+        } = self.supervisor.decide(start, fault, command.as_ref());
+        if let Some(velocity) = sent {
+            io.command.publish(start, VelocityCommand { velocity });
+            io.command_ready.notify_one();
+        }
+        if self.stop_reason.is_none() {
+            self.stop_reason = triggered;
+        }
+        let compute_ns = monotonic_ns().saturating_sub(start);
+        let oldest = netft_age
+            .unwrap_or(u64::MAX)
+            .max(robot_age.unwrap_or(u64::MAX));
+        self.stats
+            .record(wake.lateness_ns, compute_ns, oldest, wake.missed_periods);
+        self.cycle += 1;
+        io.log.push(CycleRecord {
+            cycle: self.cycle,
+            now_ns: start,
+            deadline_ns: wake.deadline_ns,
+            lateness_ns: wake.lateness_ns,
+            compute_ns,
+            missed_periods: wake.missed_periods,
+            dt,
+            q: rb.value.q,
+            dq: rb.value.dq,
+            wrench: ft.value.wrench,
+            netft_age_ns: netft_age.unwrap_or(u64::MAX),
+            robot_age_ns: robot_age.unwrap_or(u64::MAX),
+            netft_seq: ft.seq,
+            robot_seq: rb.seq,
+            output,
+            sent,
+            mode: self.supervisor.mode(),
+            triggered,
+        });
+        CycleOutcome {
+            stopped: self.supervisor.is_stopped(),
+            triggered,
+        }
+    }
+}

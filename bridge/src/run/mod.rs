@@ -1,0 +1,458 @@
+//! `bridge run`: paper B's cooperative transport on a Sawyer, closed loop.
+//!
+//! Threads (DESIGN.md "Threads and time"):
+//! - a tokio runtime runs the Net F/T driver and the Sawyer client; each publishes its newest
+//!   sample into a wait-free latest-value slot; a task sends the RT thread's commands;
+//! - the RT thread (pinned, SCHED_FIFO, `mlockall` where the OS allows; refusals are logged and
+//!   recorded in RunInfo) ticks on absolute deadlines, runs [`cycle::TransportLoop::step`] and
+//!   pushes a record per cycle into the log ring;
+//! - the capture thread drains the ring into MCAP ([`record::run_recorder`]).
+//!
+//! Ctrl-C / SIGTERM, the end of `--seconds` and every safety fault ramp the command to zero,
+//! stop commanding (the robot holds) and end the run; the capture is then finalised.
+
+pub mod cycle;
+pub mod record;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context as _, Result, bail};
+use controllers::transport::TransportController;
+use drivers::netft::{NetFtDriver, NetFtDriverConfig};
+use drivers::sawyer::{SawyerClient, SawyerClientConfig};
+
+use crate::capture::{Capture, CaptureOptions, CaptureSummary, pb, wall_time};
+use crate::config::{Config, LoadedConfig};
+use crate::rt::{LoopSummary, Periodic, latest_value, log_ring, monotonic_ns};
+use crate::safety::{RobotFlags, SafetyLimits, StopReason, Supervisor};
+use cycle::{CycleIo, RobotSample, TransportLoop, VelocityCommand, WrenchSample};
+
+/// Capacity of the log ring, in cycle records (≈ 160 s at 50 Hz).
+pub const RING_CAPACITY: usize = 8192;
+
+/// Exit code of a run ended by a safety fault.
+pub const EXIT_SAFETY_STOP: u8 = 3;
+
+/// Options of one run besides the configuration file.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Ramp down and end after this many seconds (default: until Ctrl-C).
+    pub seconds: Option<f64>,
+    /// Operator stop: set by Ctrl-C/SIGTERM, or by a test.
+    pub stop: Arc<AtomicBool>,
+    /// Install the Ctrl-C / SIGTERM handler.
+    pub handle_signals: bool,
+    /// Capture file or directory instead of `capture.path`.
+    pub capture_path: Option<PathBuf>,
+    /// The command line, for RunInfo.
+    pub command_line: String,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            seconds: None,
+            stop: Arc::new(AtomicBool::new(false)),
+            handle_signals: true,
+            capture_path: None,
+            command_line: String::new(),
+        }
+    }
+}
+
+/// What a run did.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    /// Cycles the RT loop ran.
+    pub cycles: u64,
+    /// RT timing.
+    pub timing: LoopSummary,
+    /// Why the run ended.
+    pub stop_reason: Option<StopReason>,
+    /// Monotonic time the stop was triggered (ns).
+    pub stop_mono_ns: Option<u64>,
+    /// Real-time requests the OS refused.
+    pub rt_refusals: Vec<String>,
+    /// The capture file.
+    pub capture_path: PathBuf,
+    /// Cycle records the capture thread wrote.
+    pub captured_cycles: u64,
+    /// Safety events recorded.
+    pub safety_events: u64,
+    /// Cycle records dropped because the ring was full.
+    pub ring_drops: u64,
+    /// Velocity commands the Sawyer task sent.
+    pub commands_sent: u64,
+    /// The capture writer's summary.
+    pub capture: CaptureSummary,
+}
+
+impl RunReport {
+    /// Process exit code: 0 after a planned or operator stop, [`EXIT_SAFETY_STOP`] after a fault.
+    pub fn exit_code(&self) -> u8 {
+        match self.stop_reason {
+            Some(r) if r.is_fault() => EXIT_SAFETY_STOP,
+            _ => 0,
+        }
+    }
+
+    /// The short summary printed at the end.
+    pub fn summary_text(&self) -> String {
+        let t = &self.timing;
+        let mut s = format!(
+            "run finished: {}\n  cycles {} (captured {}, ring drops {}), deadline misses {}, missed periods {}\n  lateness p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs; compute p99 {:.1} µs\n  input age p50 {:.1} ms, max {:.1} ms\n  commands sent {}, safety events {}\n  capture {}",
+            self.stop_reason.map_or_else(
+                || "no stop recorded".to_owned(),
+                |r| format!("{} ({})", r, r.code())
+            ),
+            self.cycles,
+            self.captured_cycles,
+            self.ring_drops,
+            t.deadline_misses,
+            t.missed_periods,
+            t.lateness.p50_us,
+            t.lateness.p99_us,
+            t.lateness.p999_us,
+            t.lateness.max_us,
+            t.compute.p99_us,
+            t.input_age.p50_us / 1000.0,
+            t.input_age.max_us / 1000.0,
+            self.commands_sent,
+            self.safety_events,
+            self.capture_path.display(),
+        );
+        if !self.rt_refusals.is_empty() {
+            s.push_str("\n  REAL-TIME NOT GRANTED: ");
+            s.push_str(&self.rt_refusals.join("; "));
+        }
+        s
+    }
+}
+
+fn wall_now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+fn capture_file(cfg: &Config, opts: &RunOptions) -> Result<PathBuf> {
+    let p = opts.capture_path.as_ref().unwrap_or(&cfg.capture.path);
+    let is_file = p.extension().is_some_and(|e| e == "mcap");
+    let path = if is_file {
+        p.clone()
+    } else {
+        p.join(format!("run-{}.mcap", wall_now_ns() / 1_000_000_000))
+    };
+    if let Some(dir) = path.parent()
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating capture directory {}", dir.display()))?;
+    }
+    Ok(path)
+}
+
+/// Connected drivers and the tasks that feed the slots.
+struct Devices {
+    client: Arc<SawyerClient>,
+    commands_sent: Arc<std::sync::atomic::AtomicU64>,
+}
+
+async fn connect(
+    cfg: &Config,
+    netft_slot: crate::rt::SlotWriter<WrenchSample>,
+    robot_slot: crate::rt::SlotWriter<RobotSample>,
+    mut command_slot: crate::rt::SlotReader<VelocityCommand>,
+    command_ready: Arc<tokio::sync::Notify>,
+) -> Result<Devices> {
+    // Both drivers stamp with drivers::netft::mono_ns (its own epoch); the RT thread judges ages
+    // with CLOCK_MONOTONIC: translate once.
+    let offset = monotonic_ns() as i128 - drivers::netft::mono_ns() as i128;
+    let to_rt = move |t: u64| (t as i128 + offset).max(0) as u64;
+
+    let Some(n) = &cfg.sensors.netft else {
+        bail!("sensors.netft is required");
+    };
+    let mut ncfg = NetFtDriverConfig::new(n.address);
+    ncfg.rdt_port = n.rdt_port;
+    ncfg.tcp_port = n.tcp_port;
+    ncfg.http_port = n.http_port;
+    ncfg.rdt_rate_hz = n.rate_hz;
+    let mut netft = NetFtDriver::connect(ncfg)
+        .await
+        .with_context(|| format!("connecting to the Net F/T at {}", n.address))?;
+    tokio::time::timeout(Duration::from_secs(2), netft.next_sample())
+        .await
+        .context("no F/T sample within 2 s")?
+        .context("reading the first F/T sample")?;
+    if n.bias_on_start {
+        netft.bias().context("biasing the F/T sensor")?;
+        let _ = tokio::time::timeout(Duration::from_millis(200), netft.next_sample()).await;
+    }
+    let mut netft_slot = netft_slot;
+    tokio::spawn(async move {
+        while let Ok(s) = netft.next_sample().await {
+            let w = s.wrench;
+            netft_slot.publish(
+                to_rt(s.mono_ns),
+                WrenchSample {
+                    wrench: [
+                        w.force_n[0],
+                        w.force_n[1],
+                        w.force_n[2],
+                        w.torque_nm[0],
+                        w.torque_nm[1],
+                        w.torque_nm[2],
+                    ],
+                },
+            );
+        }
+        tracing::warn!("Net F/T driver ended");
+    });
+
+    let Some(s) = cfg.sawyer() else {
+        bail!("robot.sawyer is required");
+    };
+    let mut scfg = SawyerClientConfig::new(s.address);
+    scfg.local = s.local;
+    scfg.command_timeout_s = Some(s.command_timeout_s);
+    scfg.publish_rate_hz = Some(s.joint_state_rate_hz);
+    let mut client = SawyerClient::connect(scfg)
+        .await
+        .with_context(|| format!("connecting to the Sawyer at {}", s.address))?;
+    let status = client
+        .wait_status(|_| true, Duration::from_secs(2))
+        .await
+        .with_context(|| format!("no robot state from the Sawyer at {} within 2 s", s.address))?;
+    if status.stopped {
+        bail!(
+            "the robot's e-stop is asserted ({:?}, {:?}): release it and reset the robot, then run again",
+            status.estop_button,
+            status.estop_source
+        );
+    }
+    if !status.enabled {
+        if !s.enable_on_start {
+            bail!("the robot is disabled and robot.sawyer.enable_on_start is false");
+        }
+        client.enable().await.context("enabling the robot")?;
+        client
+            .wait_status(|s| s.enabled, Duration::from_secs(2))
+            .await
+            .context("the robot did not enable within 2 s")?;
+    }
+    let mut joints = client.joint_states();
+    tokio::time::timeout(Duration::from_secs(2), joints.wait_for(Option::is_some))
+        .await
+        .context("no joint state within 2 s")?
+        .context("the Sawyer client ended")?;
+    let client = Arc::new(client);
+    let status_client = Arc::clone(&client);
+    let mut robot_slot = robot_slot;
+    tokio::spawn(async move {
+        loop {
+            let Some(j) = *joints.borrow_and_update() else {
+                if joints.changed().await.is_err() {
+                    break;
+                }
+                continue;
+            };
+            let st = status_client.robot_status().unwrap_or_default();
+            robot_slot.publish(
+                to_rt(j.mono_ns),
+                RobotSample {
+                    q: j.position,
+                    dq: j.velocity,
+                    flags: RobotFlags {
+                        enabled: st.enabled,
+                        stopped: st.stopped,
+                        error: st.error,
+                    },
+                },
+            );
+            if joints.changed().await.is_err() {
+                break;
+            }
+        }
+    });
+    let commands_sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let sent = Arc::clone(&commands_sent);
+    let cmd_client = Arc::clone(&client);
+    tokio::spawn(async move {
+        let mut last_seq = 0;
+        loop {
+            command_ready.notified().await;
+            let c = *command_slot.latest();
+            if c.seq != last_seq {
+                last_seq = c.seq;
+                match cmd_client.send_velocity(c.value.velocity).await {
+                    Ok(_) => {
+                        sent.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Err(e) => tracing::warn!("sending a velocity command: {e}"),
+                }
+            }
+        }
+    });
+    Ok(Devices {
+        client,
+        commands_sent,
+    })
+}
+
+/// Runs the transport experiment described by `loaded` until a stop; see the module docs.
+pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
+    let cfg = &loaded.config;
+    let period_ns = cfg.period_ns();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("bridge-io")
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+
+    let (netft_w, netft_r) = latest_value::<WrenchSample>();
+    let (robot_w, robot_r) = latest_value::<RobotSample>();
+    let (command_w, command_r) = latest_value::<VelocityCommand>();
+    let command_ready = Arc::new(tokio::sync::Notify::new());
+    let devices = runtime.block_on(connect(
+        cfg,
+        netft_w,
+        robot_w,
+        command_r,
+        Arc::clone(&command_ready),
+    ))?;
+
+    if opts.handle_signals {
+        let stop = Arc::clone(&opts.stop);
+        runtime.spawn(async move {
+            let term = async {
+                match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                    Ok(mut s) => {
+                        s.recv().await;
+                    }
+                    Err(_) => std::future::pending::<()>().await,
+                }
+            };
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {},
+                () = term => {},
+            }
+            eprintln!("stop requested: ramping down");
+            stop.store(true, Ordering::SeqCst);
+        });
+    }
+
+    let (log_w, log_r) = log_ring(RING_CAPACITY);
+    let mut io = CycleIo {
+        netft: netft_r,
+        robot: robot_r,
+        command: command_w,
+        command_ready,
+        log: log_w,
+        operator_stop: Arc::clone(&opts.stop),
+    };
+    let limits = SafetyLimits::from_config(&cfg.safety, period_ns);
+    let controller = TransportController::new(*cfg.transport());
+    let seconds = opts.seconds;
+    let (setup_tx, setup_rx) = std::sync::mpsc::channel();
+    let rt_thread = crate::rt::spawn("bridge-rt", cfg.rt_config(), move |setup| {
+        let _ = setup_tx.send(setup);
+        let mut timer = Periodic::new(Duration::from_nanos(period_ns));
+        let end = seconds.map(|s| monotonic_ns() + (s.max(0.0) * 1e9) as u64);
+        let mut lp = TransportLoop::new(controller, Supervisor::new(limits), period_ns, end);
+        let mut stop_at = None;
+        loop {
+            let wake = timer.wait();
+            let out = lp.step(&mut io, wake);
+            if out.triggered.is_some() {
+                stop_at = Some(monotonic_ns());
+            }
+            if out.stopped {
+                break;
+            }
+        }
+        (lp.cycles(), lp.stats().summary(), lp.stop_reason(), stop_at)
+    })
+    .context("spawning the RT thread")?;
+    let setup = setup_rx
+        .recv()
+        .context("the RT thread ended before reporting its set-up")?;
+    let refusals = setup.refusals();
+    for r in &refusals {
+        tracing::warn!("REAL-TIME NOT GRANTED: {r}");
+        eprintln!("WARNING: real-time not granted: {r}");
+    }
+
+    let capture_path = capture_file(cfg, &opts)?;
+    let run_info = pb::RunInfo {
+        wall_time: Some(wall_time(wall_now_ns())),
+        software_version: env!("CARGO_PKG_VERSION").to_owned(),
+        config_toml: loaded.text.clone(),
+        config_path: loaded.path.clone(),
+        realtime_granted: setup.fully_granted(),
+        realtime_refusals: refusals.clone(),
+        command_line: opts.command_line.clone(),
+    };
+    let capture = Capture::create(
+        &capture_path,
+        &CaptureOptions {
+            compress: cfg.capture.compress,
+            ..CaptureOptions::default()
+        },
+        &run_info,
+    )?;
+    let rec_opts = record::RecorderOptions {
+        channels: cfg.capture.channels.clone(),
+        timing_every: Duration::from_secs_f64(cfg.capture.timing_every_s),
+        wall_offset_ns: wall_now_ns() as i128 - monotonic_ns() as i128,
+        period_ns,
+    };
+    let ramp_s = cfg.safety.ramp_down_s;
+    let recorder = std::thread::Builder::new()
+        .name("bridge-capture".into())
+        .spawn(move || record::run_recorder(capture, log_r, rec_opts, ramp_s))
+        .context("spawning the capture thread")?;
+
+    let rt_result = rt_thread.join();
+    let rec_result = recorder.join();
+    // Let the last command (the zero) leave before the tasks go.
+    runtime.block_on(tokio::time::sleep(Duration::from_millis(20)));
+    let commands_sent = devices.commands_sent.load(Ordering::Relaxed);
+    drop(devices.client);
+    runtime.shutdown_timeout(Duration::from_millis(200));
+    let (cycles, timing, stop_reason, stop_mono_ns) = rt_result.map_err(|_| {
+        anyhow::anyhow!("the RT thread panicked: the robot holds after its command timeout")
+    })?;
+    let rec = rec_result
+        .map_err(|_| anyhow::anyhow!("the capture thread panicked"))?
+        .context("writing the capture")?;
+    if let Some(r) = stop_reason
+        && r.is_fault()
+    {
+        tracing::error!(reason = r.code(), "SAFE STOP: {r}");
+        eprintln!("SAFE STOP: {r} — the robot holds; start a new `bridge run` to continue");
+    }
+    Ok(RunReport {
+        cycles,
+        timing,
+        stop_reason,
+        stop_mono_ns,
+        rt_refusals: refusals,
+        capture_path,
+        captured_cycles: rec.cycles,
+        safety_events: rec.safety_events,
+        ring_drops: rec.ring_drops,
+        commands_sent,
+        capture: rec.capture,
+    })
+}
+
+/// Loads `path` and runs it (the `bridge run` command).
+pub fn run_file(path: &Path, opts: RunOptions) -> Result<RunReport> {
+    let loaded = crate::config::load(path)?;
+    run(&loaded, opts)
+}

@@ -1,0 +1,215 @@
+//! The capture thread: drains the RT thread's log ring into the MCAP file — per-cycle inputs
+//! and outputs (`/transport/cycle`), controller signals (`/transport/signals`), RT timing
+//! (`/timing`, periodically) and safety events (`/safety`, always).
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use anyhow::Result;
+
+use super::cycle::CycleRecord;
+use crate::capture::{Capture, CaptureSummary, pb, wall_time};
+use crate::config::CaptureChannel;
+use crate::rt::{LoopStats, Percentiles, RingReader};
+use crate::safety::{Mode, StopReason};
+
+/// What the capture thread wrote.
+#[derive(Debug, Clone, Default)]
+pub struct RecorderReport {
+    /// Cycle records written on `/transport/cycle` (or seen, when that channel is off).
+    pub cycles: u64,
+    /// Safety events written.
+    pub safety_events: u64,
+    /// Records the RT thread dropped because the ring was full.
+    pub ring_drops: u64,
+    /// The writer's summary.
+    pub capture: CaptureSummary,
+}
+
+/// Options of the capture thread.
+#[derive(Debug, Clone)]
+pub struct RecorderOptions {
+    /// Channels to write.
+    pub channels: Vec<CaptureChannel>,
+    /// Period of `/timing` records and of flushes (crash safety).
+    pub timing_every: Duration,
+    /// Wall time minus monotonic time at start (ns), for MCAP log times.
+    pub wall_offset_ns: i128,
+    /// Loop period (the timing statistics' budget).
+    pub period_ns: u64,
+}
+
+fn pct(p: Percentiles) -> pb::Percentiles {
+    pb::Percentiles {
+        p50_us: p.p50_us,
+        p99_us: p.p99_us,
+        p999_us: p.p999_us,
+        max_us: p.max_us,
+    }
+}
+
+fn mode_name(m: &Mode) -> &'static str {
+    match m {
+        Mode::Running => "running",
+        Mode::Ramping { .. } => "ramping",
+        Mode::Stopped { .. } => "stopped",
+    }
+}
+
+/// The `SafetyEvent` of a stop triggered at `mono_ns`.
+pub fn safety_event(
+    reason: &StopReason,
+    mono_ns: u64,
+    wall_ns: u64,
+    ramp_s: f64,
+) -> pb::SafetyEvent {
+    pb::SafetyEvent {
+        monotonic_ns: mono_ns,
+        wall_time: Some(wall_time(wall_ns)),
+        reason: reason.code().to_owned(),
+        detail: reason.to_string(),
+        action: format!("ramp_to_zero_in_{ramp_s}s_then_hold"),
+    }
+}
+
+/// Runs until the RT thread is gone and the ring is empty; then finishes the file.
+pub fn run_recorder(
+    mut capture: Capture,
+    mut ring: RingReader<CycleRecord>,
+    opts: RecorderOptions,
+    ramp_s: f64,
+) -> Result<RecorderReport> {
+    let want = |c| opts.channels.contains(&c);
+    let cycle_ch = want(CaptureChannel::Cycles)
+        .then(|| capture.channel::<pb::TransportCycle>("/transport/cycle"))
+        .transpose()?;
+    let signals_ch = want(CaptureChannel::Signals)
+        .then(|| capture.channel::<pb::Signals>("/transport/signals"))
+        .transpose()?;
+    let timing_ch = want(CaptureChannel::Timing)
+        .then(|| capture.channel::<pb::LoopTiming>("/timing"))
+        .transpose()?;
+    let wall = |mono: u64| (mono as i128 + opts.wall_offset_ns).max(0) as u64;
+    let mut stats = LoopStats::new(opts.period_ns);
+    let mut report = RecorderReport::default();
+    let mut last_timing = std::time::Instant::now();
+    let mut last_mono = 0u64;
+    loop {
+        let mut idle = true;
+        while let Some(r) = ring.pop() {
+            idle = false;
+            last_mono = r.now_ns;
+            report.cycles += 1;
+            stats.record(
+                r.lateness_ns,
+                r.compute_ns,
+                r.netft_age_ns.max(r.robot_age_ns),
+                r.missed_periods,
+            );
+            let log_time = wall(r.now_ns);
+            if let Some(ch) = cycle_ch {
+                let msg = pb::TransportCycle {
+                    monotonic_ns: r.now_ns,
+                    cycle: r.cycle,
+                    deadline_ns: r.deadline_ns,
+                    lateness_ns: r.lateness_ns,
+                    compute_ns: r.compute_ns,
+                    dt: r.dt,
+                    q: r.q.to_vec(),
+                    dq: r.dq.to_vec(),
+                    wrench: r.wrench.to_vec(),
+                    netft_age_ns: r.netft_age_ns,
+                    robot_age_ns: r.robot_age_ns,
+                    netft_seq: r.netft_seq,
+                    robot_seq: r.robot_seq,
+                    controller_ran: r.output.is_some(),
+                    dq_command: r
+                        .output
+                        .map(|o| o.dq_command.iter().copied().collect())
+                        .unwrap_or_default(),
+                    ddq_command: r
+                        .output
+                        .map(|o| o.ddq_command.iter().copied().collect())
+                        .unwrap_or_default(),
+                    sent_command: r.sent.map(|c| c.to_vec()).unwrap_or_default(),
+                    supervisor: mode_name(&r.mode).to_owned(),
+                };
+                capture.write(ch, log_time, &msg)?;
+            }
+            if let (Some(ch), Some(o)) = (signals_ch, r.output) {
+                let d = o.diagnostics;
+                let mut values = HashMap::new();
+                let mut put = |k: &str, v: &[f64]| {
+                    for (i, x) in v.iter().enumerate() {
+                        values.insert(format!("{k}[{i}]"), *x);
+                    }
+                };
+                put("position", &d.position);
+                put("rpy", &d.rpy);
+                put("force", &d.force);
+                put("sigma1", &d.sigma1);
+                put("phi1", &d.phi1);
+                put("w1", &d.w1);
+                put("sigma2", &d.sigma2);
+                put("phi2", &d.phi2);
+                put("w2bar", &d.w2bar);
+                put("active1", &d.active1.map(f64::from));
+                put("active2", &d.active2.map(f64::from));
+                for (l, ddq) in d.level_ddq.iter().enumerate() {
+                    let norm = ddq.iter().map(|x| x * x).sum::<f64>().sqrt();
+                    values.insert(format!("level{}_ddq_norm", l + 1), norm);
+                }
+                capture.write(
+                    ch,
+                    log_time,
+                    &pb::Signals {
+                        monotonic_ns: r.now_ns,
+                        values,
+                    },
+                )?;
+            }
+            if let Some(reason) = r.triggered {
+                if reason.is_fault() {
+                    tracing::error!(reason = reason.code(), "SAFE STOP: {reason}");
+                } else {
+                    tracing::info!(reason = reason.code(), "stopping: {reason}");
+                }
+                capture.safety_event(&safety_event(&reason, r.now_ns, log_time, ramp_s))?;
+                report.safety_events += 1;
+            }
+        }
+        let finished = ring.is_finished();
+        if last_timing.elapsed() >= opts.timing_every || finished {
+            last_timing = std::time::Instant::now();
+            if let Some(ch) = timing_ch
+                && stats.cycles() > 0
+            {
+                let s = stats.summary();
+                capture.write(
+                    ch,
+                    wall(last_mono),
+                    &pb::LoopTiming {
+                        monotonic_ns: last_mono,
+                        cycles: s.cycles,
+                        deadline_misses: s.deadline_misses,
+                        missed_periods: s.missed_periods,
+                        lateness: Some(pct(s.lateness)),
+                        compute: Some(pct(s.compute)),
+                        input_age: Some(pct(s.input_age)),
+                        capture_drops: ring.dropped(),
+                    },
+                )?;
+            }
+            capture.flush()?;
+        }
+        if finished {
+            break;
+        }
+        if idle {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+    report.ring_drops = ring.dropped();
+    report.capture = capture.finish()?;
+    Ok(report)
+}
