@@ -420,7 +420,7 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     let rt_result = rt_thread.join();
     let rec_result = recorder.join();
     // Let the last command (the zero) leave before the tasks go.
-    runtime.block_on(tokio::time::sleep(Duration::from_millis(20)));
+    runtime.block_on(async { tokio::time::sleep(Duration::from_millis(20)).await });
     let commands_sent = devices.commands_sent.load(Ordering::Relaxed);
     drop(devices.client);
     runtime.shutdown_timeout(Duration::from_millis(200));
