@@ -1,0 +1,142 @@
+//! One iteration of the `bridge run` transport loop (supervisor, controller, command hand-over,
+//! log record) allocates nothing — counted with a global allocator — in normal running and
+//! through a safe stop.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+use bridge::config::SafetyConfig;
+use bridge::rt::{Wake, latest_value, log_ring, monotonic_ns};
+use bridge::run::cycle::{CycleIo, RobotSample, TransportLoop, VelocityCommand, WrenchSample};
+use bridge::safety::{RobotFlags, SafetyLimits, Supervisor};
+use controllers::transport::{TransportController, TransportParams};
+
+struct Counting;
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+const PERIOD: u64 = 20_000_000;
+
+#[test]
+fn transport_cycle_allocates_nothing_running_and_stopping() {
+    let (mut ft_w, ft_r) = latest_value::<WrenchSample>();
+    let (mut robot_w, robot_r) = latest_value::<RobotSample>();
+    let (cmd_w, mut cmd_r) = latest_value::<VelocityCommand>();
+    let (log_w, mut log_r) = log_ring(64);
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut io = CycleIo {
+        netft: ft_r,
+        robot: robot_r,
+        command: cmd_w,
+        command_ready: Arc::new(tokio::sync::Notify::new()),
+        log: log_w,
+        operator_stop: Arc::clone(&stop),
+    };
+    let limits = SafetyLimits::from_config(&SafetyConfig::default(), PERIOD);
+    let mut lp = TransportLoop::new(
+        TransportController::new(TransportParams::default()),
+        Supervisor::new(limits),
+        PERIOD,
+        None,
+    );
+    let flags = RobotFlags {
+        enabled: true,
+        stopped: false,
+        error: false,
+    };
+    // The arm does not move in this test: stand at the home pose q0 and push below the force
+    // threshold, so that the integrated command stays within the velocity limits.
+    let home = TransportParams::default().q0;
+    let mut deadline = monotonic_ns();
+    // Warm up once outside the counted region (lazy statics of the clock etc.).
+    ft_w.publish(monotonic_ns(), WrenchSample::default());
+    robot_w.publish(
+        monotonic_ns(),
+        RobotSample {
+            q: home,
+            dq: [0.0; 7],
+            flags,
+        },
+    );
+    let wake = |d| Wake {
+        deadline_ns: d,
+        lateness_ns: 1_000,
+        missed_periods: 0,
+    };
+    lp.step(&mut io, wake(deadline));
+    while log_r.pop().is_some() {}
+
+    COUNTING.store(true, Ordering::SeqCst);
+    let mut sent = 0;
+    for i in 0..150u64 {
+        deadline += PERIOD;
+        let now = monotonic_ns();
+        ft_w.publish(
+            now,
+            WrenchSample {
+                wrench: [1.5, 0.0, 0.0, 0.0, 0.0, 0.1],
+            },
+        );
+        robot_w.publish(
+            now,
+            RobotSample {
+                q: home,
+                dq: [0.0; 7],
+                flags,
+            },
+        );
+        if i == 100 {
+            stop.store(true, Ordering::Relaxed);
+        }
+        if i >= 100 {
+            // The ramp runs on the monotonic clock: let real time pass as in the loop.
+            std::thread::sleep(std::time::Duration::from_millis(25));
+        }
+        let out = lp.step(&mut io, wake(deadline));
+        if cmd_r.latest().seq > sent {
+            sent = cmd_r.latest().seq;
+        }
+        while log_r.pop().is_some() {}
+        if out.stopped {
+            break;
+        }
+    }
+    COUNTING.store(false, Ordering::SeqCst);
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::SeqCst),
+        0,
+        "allocations in the loop"
+    );
+    assert!(sent > 100, "commands were handed over: {sent}");
+    assert!(lp.supervisor().is_stopped(), "the operator stop completed");
+    assert_eq!(
+        lp.stop_reason(),
+        Some(bridge::safety::StopReason::OperatorStop)
+    );
+}
