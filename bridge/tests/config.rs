@@ -127,3 +127,23 @@ fn missing_file_names_the_file() {
     assert_eq!(e.file, "/nonexistent/x.toml");
     assert!(e.reason.contains("cannot read"), "{e}");
 }
+
+#[test]
+fn bridge_run_with_a_bad_config_exits_2_and_names_the_field() {
+    let dir = std::env::temp_dir().join(format!("bridge-config-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("bad.toml");
+    std::fs::write(&file, format!("{GOOD}\n[realtime]\nperiod_ms = -5\n")).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bridge"))
+        .args(["run", "--config"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("bad.toml: realtime.period_ms: must be between 1 and 1000 ms"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

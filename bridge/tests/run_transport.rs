@@ -217,3 +217,57 @@ channels = ["cycles", "signals", "timing"]
     drop(robot);
     drop(netft);
 }
+
+#[test]
+fn robot_estop_during_the_run_is_a_safety_stop_with_exit_code_3() {
+    let io = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let (robot, netft) = io.block_on(async {
+        let robot = SawyerEmulator::start(SawyerEmulatorConfig::default())
+            .await
+            .unwrap();
+        let netft = NetFtEmulator::start(
+            NetFtEmulatorConfig::default(),
+            Box::new(SharedWrench::new([0.0; 6])),
+        )
+        .await
+        .unwrap();
+        (robot, netft)
+    });
+    let text = format!(
+        "[robot.sawyer]\naddress = \"{}\"\n[sensors.netft]\ntransport = \"udp\"\naddress = \"127.0.0.1\"\nrdt_port = {}\ntcp_port = {}\nhttp_port = {}\n[controller.transport]\n[capture]\nchannels = [\"cycles\"]\n",
+        robot.addr(),
+        netft.rdt_addr().port(),
+        netft.tcp_addr().port(),
+        netft.http_addr().port(),
+    );
+    let loaded = bridge::config::LoadedConfig {
+        path: "estop.toml".into(),
+        config: bridge::config::parse("estop.toml", &text).unwrap(),
+        text,
+    };
+    let capture = std::env::temp_dir().join(format!("bridge-estop-{}.mcap", std::process::id()));
+    let opts = RunOptions {
+        seconds: Some(5.0),
+        handle_signals: false,
+        capture_path: Some(capture.clone()),
+        ..RunOptions::default()
+    };
+    let runner = std::thread::spawn(move || run(&loaded, opts));
+    std::thread::sleep(Duration::from_millis(600));
+    robot.press_estop();
+    let report = runner.join().unwrap().unwrap();
+    assert_eq!(report.stop_reason, Some(StopReason::RobotEstop));
+    assert_eq!(report.exit_code(), 3);
+    assert!(
+        report.cycles < 100,
+        "stopped long before the 5 s end: {}",
+        report.cycles
+    );
+    assert_eq!(report.safety_events, 1);
+    let _ = std::fs::remove_file(&capture);
+    drop(netft);
+}
