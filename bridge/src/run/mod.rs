@@ -132,6 +132,27 @@ impl RunReport {
     }
 }
 
+/// Keeps the calling (non-RT) thread off the RT core, so that drivers and capture never compete
+/// with the loop. Best effort: does nothing when there is no other core or the OS refuses.
+fn avoid_core(rt_cpu: Option<usize>) {
+    let Some(rt_cpu) = rt_cpu else { return };
+    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if n < 2 || rt_cpu >= libc::CPU_SETSIZE as usize {
+        return;
+    }
+    // SAFETY: cpu_set_t is plain data; CPU_SET/CPU_CLR stay below CPU_SETSIZE (checked above and
+    // by the `min`); sched_setaffinity reads `set` only.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for cpu in 0..n.min(libc::CPU_SETSIZE as usize) {
+            if cpu != rt_cpu {
+                libc::CPU_SET(cpu, &mut set);
+            }
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
 fn wall_now_ns() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -307,9 +328,11 @@ async fn connect(
 pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     let cfg = &loaded.config;
     let period_ns = cfg.period_ns();
+    let rt_cpu = cfg.realtime.cpu;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("bridge-io")
+        .on_thread_start(move || avoid_core(rt_cpu))
         .enable_all()
         .build()
         .context("starting the tokio runtime")?;
@@ -414,7 +437,10 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     let ramp_s = cfg.safety.ramp_down_s;
     let recorder = std::thread::Builder::new()
         .name("bridge-capture".into())
-        .spawn(move || record::run_recorder(capture, log_r, rec_opts, ramp_s))
+        .spawn(move || {
+            avoid_core(rt_cpu);
+            record::run_recorder(capture, log_r, rec_opts, ramp_s)
+        })
         .context("spawning the capture thread")?;
 
     let rt_result = rt_thread.join();
