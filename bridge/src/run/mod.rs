@@ -327,6 +327,11 @@ async fn connect(
 /// Runs the transport experiment described by `loaded` until a stop; see the module docs.
 pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     let cfg = &loaded.config;
+    if let Some(s) = opts.seconds
+        && !(s.is_finite() && s > 0.0)
+    {
+        bail!("--seconds must be a positive number, got {s}");
+    }
     let period_ns = cfg.period_ns();
     let rt_cpu = cfg.realtime.cpu;
     let runtime = tokio::runtime::Builder::new_multi_thread()
