@@ -58,6 +58,12 @@ pub enum StopReason {
         /// Its budget (ns).
         budget_ns: u64,
     },
+    /// The force/torque sensor reports an error in its status word (saturation, broken gauge,
+    /// ...; the threshold-latch warning alone does not stop).
+    SensorFault {
+        /// The RDT status word.
+        status: u32,
+    },
     /// A NaN or infinity.
     NonFinite {
         /// Where.
@@ -98,6 +104,7 @@ impl StopReason {
             Self::RobotError => "robot_error",
             Self::RobotDisabled => "robot_disabled",
             Self::StaleInput { .. } => "stale_input",
+            Self::SensorFault { .. } => "sensor_fault",
             Self::NonFinite { .. } => "non_finite",
             Self::JointPosition { .. } => "joint_limit",
             Self::JointVelocity { .. } => "joint_velocity_limit",
@@ -134,6 +141,9 @@ impl std::fmt::Display for StopReason {
                         *budget_ns as f64 / 1e6
                     )
                 }
+            }
+            Self::SensorFault { status } => {
+                write!(f, "F/T sensor status 0x{status:08x} reports an error")
             }
             Self::NonFinite { signal, index } => write!(f, "{signal:?}[{index}] is not finite"),
             Self::JointPosition { joint, value } => {
@@ -218,6 +228,8 @@ pub struct Inputs {
     pub dq: [f64; JOINTS],
     /// Force/torque (N, N·m).
     pub wrench: [f64; 6],
+    /// The F/T status word when it reports an error (`None`: healthy or warning only).
+    pub netft_error: Option<u32>,
     /// Robot flags.
     pub robot: RobotFlags,
     /// The operator asked to stop.
@@ -331,6 +343,9 @@ impl Supervisor {
                     budget_ns: budget,
                 });
             }
+        }
+        if let Some(status) = i.netft_error {
+            return Some(StopReason::SensorFault { status });
         }
         if let Some(r) = non_finite(Signal::JointPosition, &i.q)
             .or_else(|| non_finite(Signal::JointVelocity, &i.dq))
@@ -465,6 +480,7 @@ mod tests {
             q: [0.0, -1.18, 0.0, 2.18, 0.0, 0.57, 3.3161],
             dq: [0.0; 7],
             wrench: [0.0; 6],
+            netft_error: None,
             robot: RobotFlags {
                 enabled: true,
                 stopped: false,
@@ -577,6 +593,16 @@ mod tests {
             s.check_command(&c),
             Some(StopReason::CommandVelocity { joint: 2, .. })
         ));
+    }
+
+    #[test]
+    fn sensor_status_error_triggers() {
+        assert_eq!(
+            trigger(|i| i.netft_error = Some(0x8000_0001)),
+            Some(StopReason::SensorFault {
+                status: 0x8000_0001
+            })
+        );
     }
 
     #[test]

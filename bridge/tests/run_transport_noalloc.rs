@@ -101,6 +101,7 @@ fn transport_cycle_allocates_nothing_running_and_stopping() {
             now,
             WrenchSample {
                 wrench: [1.5, 0.0, 0.0, 0.0, 0.0, 0.1],
+                error_status: None,
             },
         );
         robot_w.publish(

@@ -27,6 +27,8 @@ pub struct RobotSample {
 pub struct WrenchSample {
     /// Force then torque, sensor frame.
     pub wrench: [f64; 6],
+    /// The RDT status word when it reports an error (`None`: healthy, or warning only).
+    pub error_status: Option<u32>,
 }
 
 /// A joint-velocity command handed from the RT thread to the Sawyer task.
@@ -175,6 +177,7 @@ impl TransportLoop {
             q: rb.value.q,
             dq: rb.value.dq,
             wrench: ft.value.wrench,
+            netft_error: ft.value.error_status,
             robot: rb.value.flags,
             operator_stop: io.operator_stop.load(Ordering::Relaxed),
             end_of_run: self.end_of_run_ns.is_some_and(|e| start >= e),

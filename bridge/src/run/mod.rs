@@ -23,6 +23,7 @@ use anyhow::{Context as _, Result, bail};
 use controllers::transport::TransportController;
 use drivers::netft::{NetFtDriver, NetFtDriverConfig};
 use drivers::sawyer::{SawyerClient, SawyerClientConfig};
+use protocol::netft::rdt::StatusSeverity;
 
 use crate::capture::{Capture, CaptureOptions, CaptureSummary, pb, wall_time};
 use crate::config::{Config, LoadedConfig};
@@ -228,6 +229,7 @@ async fn connect(
                         w.torque_nm[1],
                         w.torque_nm[2],
                     ],
+                    error_status: (s.severity() == StatusSeverity::Error).then_some(s.status.0),
                 },
             );
         }
