@@ -5,9 +5,9 @@
 //! No clocks, no I/O, nalgebra fixed-size types only.
 
 pub mod aism;
-pub mod dc_motor;
 pub mod dnn;
 pub mod handover;
+pub mod dc_motor;
 pub mod model;
 pub mod one_side_smc;
 pub mod pinv;
