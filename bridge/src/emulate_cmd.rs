@@ -1,5 +1,6 @@
-//! `bridge emulate franka`: runs the Franka robot emulator (arm on TCP 1337 + UDP, optionally
-//! the hand on TCP 1338) until Ctrl-C.
+//! `bridge emulate franka|netft|sawyer`: runs one device emulator until Ctrl-C — the Franka
+//! robot (arm on TCP 1337 + UDP, optionally the hand on TCP 1338), the ATI Net F/T, or the
+//! Sawyer behind the project's UDP interface (`crate::emulate_sensors`).
 
 use std::net::IpAddr;
 
@@ -14,6 +15,10 @@ use drivers::franka::{AcceptVersion, EmulatorConfig};
 pub enum EmulateTarget {
     /// Franka arm (FCI v5/v10) and, with --gripper, the Franka Hand.
     Franka(FrankaArgs),
+    /// ATI Net F/T (UDP RDT, TCP 49151, HTTP).
+    Netft(crate::emulate_sensors::NetftEmulateArgs),
+    /// Rethink Sawyer behind the project's UDP interface.
+    Sawyer(crate::emulate_sensors::SawyerEmulateArgs),
 }
 
 /// Options of `bridge emulate franka`.
@@ -112,6 +117,12 @@ pub fn run(target: EmulateTarget) -> anyhow::Result<()> {
             drivers::franka::emulator::run_until_ctrl_c(args.config())?;
             eprintln!("franka emulator: stopped");
             Ok(())
+        }
+        EmulateTarget::Netft(args) => {
+            tokio::runtime::Runtime::new()?.block_on(crate::emulate_sensors::run_netft(args))
+        }
+        EmulateTarget::Sawyer(args) => {
+            tokio::runtime::Runtime::new()?.block_on(crate::emulate_sensors::run_sawyer(args))
         }
     }
 }

@@ -47,6 +47,18 @@ enum Command {
         #[command(subcommand)]
         target: bridge::emulate_cmd::EmulateTarget,
     },
+    /// Run a controller closed loop on real hardware or emulators (paper B transport on Sawyer).
+    Run {
+        /// The configuration file (TOML), e.g. configs/transport-sawyer-emulated.toml.
+        #[arg(long)]
+        config: std::path::PathBuf,
+        /// Ramp down and stop after this many seconds (default: until Ctrl-C / SIGTERM).
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Capture file (.mcap) or directory, instead of the configuration's `capture.path`.
+        #[arg(long)]
+        capture: Option<std::path::PathBuf>,
+    },
 }
 
 fn parse_u32(s: &str) -> Result<u32, String> {
@@ -109,6 +121,21 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Sim { command } => {
             bridge::sim_cmd::run(&command)?;
             Ok(ExitCode::SUCCESS)
+        }
+        Command::Run {
+            config,
+            seconds,
+            capture,
+        } => {
+            let opts = bridge::run::RunOptions {
+                seconds,
+                capture_path: capture,
+                command_line: std::env::args().collect::<Vec<_>>().join(" "),
+                ..bridge::run::RunOptions::default()
+            };
+            let report = bridge::run::run_file(&config, opts)?;
+            println!("{}", report.summary_text());
+            Ok(ExitCode::from(report.exit_code()))
         }
         Command::Emulate { target } => {
             bridge::emulate_cmd::run(target)?;
