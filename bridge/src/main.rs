@@ -59,6 +59,23 @@ enum Command {
         #[arg(long)]
         capture: Option<std::path::PathBuf>,
     },
+    /// Re-run the controller on a capture's recorded inputs and check every output bit for bit
+    /// (exit 0: all match, 1: mismatch, 2: unreadable capture).
+    Replay {
+        /// The capture written by `bridge run`.
+        file: std::path::PathBuf,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Summarise a capture: channels, rates, gaps, loop timing, drops, safety events, run info.
+    Inspect {
+        /// The capture (.mcap).
+        file: std::path::PathBuf,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn parse_u32(s: &str) -> Result<u32, String> {
@@ -136,6 +153,24 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let report = bridge::run::run_file(&config, opts)?;
             println!("{}", report.summary_text());
             Ok(ExitCode::from(report.exit_code()))
+        }
+        Command::Replay { file, json } => {
+            let report = bridge::replay::replay_file(&file)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                println!("{}", report.summary_text());
+            }
+            Ok(ExitCode::from(report.exit_code()))
+        }
+        Command::Inspect { file, json } => {
+            let report = bridge::inspect::inspect_file(&file)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.text());
+            }
+            Ok(ExitCode::SUCCESS)
         }
         Command::Emulate { target } => {
             bridge::emulate_cmd::run(target)?;

@@ -1,0 +1,258 @@
+//! `bridge replay FILE.mcap`: re-runs paper B's transport controller offline on the inputs a
+//! `bridge run` capture recorded and checks every output bit for bit against the recording.
+//!
+//! [`TransportController::step`] is deterministic (same parameters and inputs in the same order
+//! → bit-identical outputs), so any difference means the capture was altered, the controller
+//! code changed since the run, or cycles are missing from the capture.
+//!
+//! Compared per cycle in which the controller ran: `q̇_c` (`dq_command`), `q̈_c` (`ddq_command`)
+//! and, when `/transport/signals` was captured, every diagnostic signal. The command actually
+//! sent (`sent_command`, ramped by the supervisor on a stop) is *not* compared: it is the
+//! supervisor's, not the controller's.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use controllers::model::Joints;
+use controllers::transport::{
+    TransportController, TransportDiagnostics, TransportInput, TransportParams,
+};
+use prost::Message;
+use serde::Serialize;
+
+use crate::capture::pb;
+
+/// The first output that differs between the recording and the replay.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Mismatch {
+    /// Cycle index (from 1) of the recording.
+    pub cycle: u64,
+    /// Which output, e.g. `dq_command[3]` or `signals.phi1[0]`.
+    pub field: String,
+    /// The recorded value.
+    pub recorded: f64,
+    /// The replayed value.
+    pub replayed: f64,
+}
+
+/// What a replay compared and found.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ReplayReport {
+    /// `/transport/cycle` records read.
+    pub cycles: u64,
+    /// Cycles in which the controller ran (and was re-run and compared).
+    pub compared: u64,
+    /// Scalar values compared bit for bit (commands and signals).
+    pub values_compared: u64,
+    /// Cycles that had a `/transport/signals` record to compare.
+    pub signal_cycles: u64,
+    /// Cycles with at least one differing value.
+    pub mismatched_cycles: u64,
+    /// The first differing value.
+    pub first_mismatch: Option<Mismatch>,
+    /// Cycle indices missing from the recording (capture drops): the replay diverges after one.
+    pub missing_cycles: u64,
+}
+
+impl ReplayReport {
+    /// Whether every compared value matched (and something was compared).
+    pub fn all_match(&self) -> bool {
+        self.first_mismatch.is_none() && self.compared > 0
+    }
+
+    /// Process exit code: 0 when everything matched, 1 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        if self.all_match() { 0 } else { 1 }
+    }
+
+    /// The human-readable result.
+    pub fn summary_text(&self) -> String {
+        let mut s = format!(
+            "replay: {} cycles read, {} controller cycles re-run ({} with signals), {} values compared bit for bit",
+            self.cycles, self.compared, self.signal_cycles, self.values_compared
+        );
+        if self.missing_cycles > 0 {
+            s.push_str(&format!(
+                "\n  WARNING: {} cycle(s) missing from the capture (drops): the replay cannot follow past the gap",
+                self.missing_cycles
+            ));
+        }
+        match &self.first_mismatch {
+            None if self.compared == 0 => s.push_str("\n  NOTHING COMPARED: the controller never ran"),
+            None => s.push_str("\n  all match"),
+            Some(m) => s.push_str(&format!(
+                "\n  MISMATCH in {} cycle(s); first at cycle {}, {}: recorded {:e} ({:#018x}), replayed {:e} ({:#018x})",
+                self.mismatched_cycles,
+                m.cycle,
+                m.field,
+                m.recorded,
+                m.recorded.to_bits(),
+                m.replayed,
+                m.replayed.to_bits()
+            )),
+        }
+        s
+    }
+}
+
+/// The diagnostic signals as `record.rs` writes them on `/transport/signals`.
+fn signal_values(d: &TransportDiagnostics) -> HashMap<String, f64> {
+    let mut values = HashMap::new();
+    let mut put = |k: &str, v: &[f64]| {
+        for (i, x) in v.iter().enumerate() {
+            values.insert(format!("{k}[{i}]"), *x);
+        }
+    };
+    put("position", &d.position);
+    put("rpy", &d.rpy);
+    put("force", &d.force);
+    put("sigma1", &d.sigma1);
+    put("phi1", &d.phi1);
+    put("w1", &d.w1);
+    put("sigma2", &d.sigma2);
+    put("phi2", &d.phi2);
+    put("w2bar", &d.w2bar);
+    put("active1", &d.active1.map(f64::from));
+    put("active2", &d.active2.map(f64::from));
+    for (l, ddq) in d.level_ddq.iter().enumerate() {
+        let norm = ddq.iter().map(|x| x * x).sum::<f64>().sqrt();
+        values.insert(format!("level{}_ddq_norm", l + 1), norm);
+    }
+    values
+}
+
+fn joints(field: &str, cycle: u64, v: &[f64]) -> Result<[f64; 7]> {
+    <[f64; 7]>::try_from(v)
+        .map_err(|_| anyhow::anyhow!("cycle {cycle}: {field} has {} values, not 7", v.len()))
+}
+
+/// Compares bit for bit, recording the first difference of this cycle.
+struct Comparer<'a> {
+    report: &'a mut ReplayReport,
+    cycle: u64,
+    differs: bool,
+}
+
+impl Comparer<'_> {
+    fn value(&mut self, field: impl FnOnce() -> String, recorded: f64, replayed: f64) {
+        self.report.values_compared += 1;
+        if recorded.to_bits() != replayed.to_bits() {
+            self.differs = true;
+            if self.report.first_mismatch.is_none() {
+                self.report.first_mismatch = Some(Mismatch {
+                    cycle: self.cycle,
+                    field: field(),
+                    recorded,
+                    replayed,
+                });
+            }
+        }
+    }
+
+    fn slice(&mut self, name: &str, recorded: &[f64], replayed: &[f64]) {
+        for (i, (r, p)) in recorded.iter().zip(replayed).enumerate() {
+            self.value(|| format!("{name}[{i}]"), *r, *p);
+        }
+    }
+}
+
+/// The controller parameters of the run, from the configuration recorded in RunInfo.
+pub fn params_of(info: &pb::RunInfo) -> Result<TransportParams> {
+    let config = crate::config::parse(&info.config_path, &info.config_toml)
+        .context("parsing the configuration recorded in the capture's RunInfo")?;
+    Ok(*config.transport())
+}
+
+/// Replays the capture held in `bytes`. Errors (exit code 2) when the file is not a readable
+/// capture of a transport run; mismatches are in the report.
+pub fn replay_bytes(bytes: &[u8]) -> Result<ReplayReport> {
+    let mut info = None;
+    let mut cycles = Vec::new();
+    let mut signals: HashMap<u64, HashMap<String, f64>> = HashMap::new();
+    let stream = mcap::MessageStream::new(bytes).context("not an MCAP file")?;
+    for m in stream {
+        let m = m.context("reading the capture")?;
+        match m.channel.topic.as_str() {
+            "/run_info" => {
+                info = Some(pb::RunInfo::decode(&m.data[..]).context("decoding RunInfo")?);
+            }
+            "/transport/cycle" => cycles.push(
+                pb::TransportCycle::decode(&m.data[..]).context("decoding a TransportCycle")?,
+            ),
+            "/transport/signals" => {
+                let s = pb::Signals::decode(&m.data[..]).context("decoding Signals")?;
+                signals.insert(s.monotonic_ns, s.values);
+            }
+            _ => {}
+        }
+    }
+    let Some(info) = info else {
+        bail!("the capture has no /run_info record");
+    };
+    if cycles.is_empty() {
+        bail!("the capture has no /transport/cycle records (was the \"cycles\" channel enabled?)");
+    }
+    let mut controller = TransportController::new(params_of(&info)?);
+    let mut report = ReplayReport::default();
+    let mut prev_cycle = None;
+    for c in &cycles {
+        report.cycles += 1;
+        if let Some(p) = prev_cycle
+            && c.cycle > p + 1
+        {
+            report.missing_cycles += c.cycle - p - 1;
+        }
+        prev_cycle = Some(c.cycle);
+        if !c.controller_ran {
+            continue;
+        }
+        let input = TransportInput {
+            dt: c.dt,
+            q: Joints::from(joints("q", c.cycle, &c.q)?),
+            dq: Joints::from(joints("dq", c.cycle, &c.dq)?),
+            wrench: <[f64; 6]>::try_from(c.wrench.as_slice()).map_err(|_| {
+                anyhow::anyhow!(
+                    "cycle {}: wrench has {} values, not 6",
+                    c.cycle,
+                    c.wrench.len()
+                )
+            })?,
+        };
+        let recorded_dq = joints("dq_command", c.cycle, &c.dq_command)?;
+        let recorded_ddq = joints("ddq_command", c.cycle, &c.ddq_command)?;
+        let out = controller.step(&input);
+        report.compared += 1;
+        let replayed_dq: [f64; 7] = out.dq_command.into();
+        let replayed_ddq: [f64; 7] = out.ddq_command.into();
+        let mut cmp = Comparer {
+            report: &mut report,
+            cycle: c.cycle,
+            differs: false,
+        };
+        cmp.slice("dq_command", &recorded_dq, &replayed_dq);
+        cmp.slice("ddq_command", &recorded_ddq, &replayed_ddq);
+        if let Some(recorded) = signals.get(&c.monotonic_ns) {
+            cmp.report.signal_cycles += 1;
+            let replayed = signal_values(&out.diagnostics);
+            let mut keys: Vec<&String> = recorded.keys().collect();
+            keys.sort();
+            for k in keys {
+                let r = recorded[k];
+                let p = replayed.get(k).copied().unwrap_or(f64::NAN);
+                cmp.value(|| format!("signals.{k}"), r, p);
+            }
+        }
+        if cmp.differs {
+            report.mismatched_cycles += 1;
+        }
+    }
+    Ok(report)
+}
+
+/// Reads and replays `path` (the `bridge replay` command).
+pub fn replay_file(path: &Path) -> Result<ReplayReport> {
+    let bytes =
+        std::fs::read(path).with_context(|| format!("reading capture {}", path.display()))?;
+    replay_bytes(&bytes).with_context(|| format!("replaying {}", path.display()))
+}
