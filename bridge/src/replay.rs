@@ -8,7 +8,9 @@
 //! Compared per cycle in which the controller ran: `q̇_c` (`dq_command`), `q̈_c` (`ddq_command`)
 //! and, when `/transport/signals` was captured, every diagnostic signal. The command actually
 //! sent (`sent_command`, ramped by the supervisor on a stop) is *not* compared: it is the
-//! supervisor's, not the controller's.
+//! supervisor's, not the controller's. The one exception to bit equality: a signal that is ±0
+//! matches either zero, because protobuf (proto3) does not encode a zero map value, so the
+//! capture's `Signals` lose the sign of zero (the repeated fields of `TransportCycle` keep it).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -136,8 +138,21 @@ struct Comparer<'a> {
 
 impl Comparer<'_> {
     fn value(&mut self, field: impl FnOnce() -> String, recorded: f64, replayed: f64) {
+        self.value_with(field, recorded, replayed, false);
+    }
+
+    /// `signed_zero_lost`: the recording cannot tell −0 from +0 (a proto3 map value of zero
+    /// is not encoded, so it decodes as +0).
+    fn value_with(
+        &mut self,
+        field: impl FnOnce() -> String,
+        recorded: f64,
+        replayed: f64,
+        signed_zero_lost: bool,
+    ) {
         self.report.values_compared += 1;
-        if recorded.to_bits() != replayed.to_bits() {
+        let zeros = signed_zero_lost && recorded == 0.0 && replayed == 0.0;
+        if recorded.to_bits() != replayed.to_bits() && !zeros {
             self.differs = true;
             if self.report.first_mismatch.is_none() {
                 self.report.first_mismatch = Some(Mismatch {
@@ -240,7 +255,7 @@ pub fn replay_bytes(bytes: &[u8]) -> Result<ReplayReport> {
             for k in keys {
                 let r = recorded[k];
                 let p = replayed.get(k).copied().unwrap_or(f64::NAN);
-                cmp.value(|| format!("signals.{k}"), r, p);
+                cmp.value_with(|| format!("signals.{k}"), r, p, true);
             }
         }
         if cmp.differs {
