@@ -137,6 +137,9 @@ struct Acc {
 
 /// Inspects the capture held in `bytes`. Errors only when it is not an MCAP file at all.
 pub fn inspect_bytes(bytes: &[u8]) -> Result<InspectReport> {
+    if !bytes.starts_with(mcap::MAGIC) {
+        anyhow::bail!("not an MCAP file (no MCAP magic at the start)");
+    }
     let stream = mcap::MessageStream::new(bytes).context("not an MCAP file")?;
     let mut acc: BTreeMap<String, Acc> = BTreeMap::new();
     let mut run_info = None;

@@ -185,6 +185,9 @@ pub fn replay_bytes(bytes: &[u8]) -> Result<ReplayReport> {
     let mut info = None;
     let mut cycles = Vec::new();
     let mut signals: HashMap<u64, HashMap<String, f64>> = HashMap::new();
+    if !bytes.starts_with(mcap::MAGIC) {
+        bail!("not an MCAP file (no MCAP magic at the start)");
+    }
     let stream = mcap::MessageStream::new(bytes).context("not an MCAP file")?;
     for m in stream {
         let m = m.context("reading the capture")?;

@@ -1,0 +1,167 @@
+//! `bridge inspect`: a closed-loop transport capture made against in-process emulators is
+//! summarised with the right counts, rates, timing, the end-of-run safety event and the run
+//! information; a truncated copy is still read up to the damage.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use bridge::inspect::{inspect_bytes, inspect_file};
+use bridge::run::{RunOptions, RunReport, run};
+use bridge::safety::StopReason;
+use drivers::netft::{NetFtEmulator, NetFtEmulatorConfig, SharedWrench};
+use drivers::sawyer::{SawyerEmulator, SawyerEmulatorConfig};
+
+/// Runs the transport loop for 1.5 s (50 Hz) with a push in the middle; returns the report.
+fn closed_loop_capture(path: &Path) -> RunReport {
+    let io = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let force = SharedWrench::new([0.0; 6]);
+    let (robot, netft) = io.block_on(async {
+        let robot = SawyerEmulator::start(SawyerEmulatorConfig::default())
+            .await
+            .unwrap();
+        let netft = NetFtEmulator::start(NetFtEmulatorConfig::default(), Box::new(force.clone()))
+            .await
+            .unwrap();
+        (robot, netft)
+    });
+    let text = format!(
+        "[robot.sawyer]\naddress = \"{}\"\njoint_state_rate_hz = 100\n[sensors.netft]\ntransport = \"udp\"\naddress = \"127.0.0.1\"\nrdt_port = {}\ntcp_port = {}\nhttp_port = {}\nbias_on_start = false\n[controller.transport]\n[realtime]\nperiod_ms = 20.0\n[capture]\nchannels = [\"cycles\", \"signals\", \"timing\"]\n",
+        robot.addr(),
+        netft.rdt_addr().port(),
+        netft.tcp_addr().port(),
+        netft.http_addr().port(),
+    );
+    let loaded = bridge::config::LoadedConfig {
+        path: "inspect.toml".into(),
+        config: bridge::config::parse("inspect.toml", &text).unwrap(),
+        text,
+    };
+    let opts = RunOptions {
+        seconds: Some(1.5),
+        handle_signals: false,
+        capture_path: Some(path.to_owned()),
+        command_line: "test".into(),
+        ..RunOptions::default()
+    };
+    let runner = std::thread::spawn(move || run(&loaded, opts));
+    std::thread::sleep(Duration::from_millis(500));
+    force.set([2.0, 0.5, 0.0, 0.0, 0.0, 0.05]);
+    std::thread::sleep(Duration::from_millis(100));
+    force.set([0.0; 6]);
+    let report = runner.join().unwrap().unwrap();
+    drop(robot);
+    drop(netft);
+    report
+}
+
+#[test]
+fn inspect_lists_channels_timing_safety_events_and_run_info() {
+    let dir = std::env::temp_dir().join(format!("bridge-inspect-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("run.mcap");
+    let run = closed_loop_capture(&path);
+    assert_eq!(run.stop_reason, Some(StopReason::EndOfRun));
+
+    let report = inspect_file(&path).unwrap();
+    println!("{}", report.text());
+    assert_eq!(report.read_error, None);
+    let channel = |t: &str| {
+        report
+            .channels
+            .iter()
+            .find(|c| c.topic == t)
+            .unwrap_or_else(|| panic!("no channel {t}"))
+    };
+    let cycles = channel("/transport/cycle");
+    assert_eq!(cycles.messages, run.cycles);
+    assert_eq!(cycles.schema, "hrc.capture.v1.TransportCycle");
+    // 20 ms period: 50 Hz, and no gap anywhere near a second.
+    assert!(
+        (40.0..=55.0).contains(&cycles.rate_hz),
+        "rate {} Hz",
+        cycles.rate_hz
+    );
+    assert!(
+        cycles.largest_gap_ms >= 15.0 && cycles.largest_gap_ms < 200.0,
+        "gap {} ms",
+        cycles.largest_gap_ms
+    );
+    // Signals only while the controller ran (not during the end-of-run ramp).
+    let signals = channel("/transport/signals");
+    assert!(signals.messages < run.cycles && signals.messages + 15 >= run.cycles);
+    assert_eq!(channel("/run_info").messages, 1);
+    assert_eq!(channel("/safety").messages, 1);
+    let total: u64 = report.channels.iter().map(|c| c.messages).sum();
+    assert_eq!(total, report.messages);
+    assert_eq!(report.missing_cycles, 0);
+
+    let timing = report.timing.as_ref().expect("a /timing record");
+    assert_eq!(
+        timing.cycles, run.cycles,
+        "the last record counts every cycle"
+    );
+    assert_eq!(timing.capture_drops, 0);
+    assert!(timing.lateness_us.p50 <= timing.lateness_us.p99);
+    assert!(timing.lateness_us.p99 <= timing.lateness_us.max);
+    assert!(timing.compute_us.max > 0.0);
+
+    assert_eq!(report.safety_events.len(), 1);
+    let end = &report.safety_events[0];
+    assert_eq!(end.reason, "end_of_run");
+    assert!(end.action.starts_with("ramp_to_zero"), "{}", end.action);
+    assert!(
+        (1.0..2.0).contains(&end.at_s),
+        "end of run at {} s",
+        end.at_s
+    );
+
+    let info = report.run_info.as_ref().expect("run info");
+    assert_eq!(info.software_version, env!("CARGO_PKG_VERSION"));
+    assert_eq!(info.config_path, "inspect.toml");
+    assert_eq!(info.realtime_granted, run.rt_refusals.is_empty());
+    assert_eq!(info.realtime_refusals, run.rt_refusals);
+
+    // The command line: table and JSON.
+    let out = Command::new(env!("CARGO_BIN_EXE_bridge"))
+        .arg("inspect")
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("/transport/cycle"), "{text}");
+    assert!(text.contains("end_of_run"), "{text}");
+    let out = Command::new(env!("CARGO_BIN_EXE_bridge"))
+        .args(["inspect", "--json"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(json["safety_events"][0]["reason"], "end_of_run");
+    assert_eq!(json["timing"]["cycles"], run.cycles);
+
+    // Cut short (a crash before the summary): the run info still reads, the damage is named.
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = inspect_bytes(&bytes[..bytes.len() / 2]).unwrap();
+    assert!(cut.read_error.is_some(), "truncation must be reported");
+    assert!(cut.run_info.is_some());
+    assert!(cut.messages < report.messages);
+    // Not an MCAP file at all: an error (exit 2).
+    assert!(inspect_bytes(b"garbage").is_err());
+    let junk = dir.join("junk.mcap");
+    std::fs::write(&junk, b"garbage").unwrap();
+    let code = Command::new(env!("CARGO_BIN_EXE_bridge"))
+        .arg("inspect")
+        .arg(&junk)
+        .status()
+        .unwrap()
+        .code();
+    assert_eq!(code, Some(2));
+    let _ = std::fs::remove_dir_all(&dir);
+}
