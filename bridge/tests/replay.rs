@@ -52,7 +52,7 @@ fn closed_loop_capture(path: &Path) -> RunReport {
     };
     let runner = std::thread::spawn(move || run(&loaded, opts));
     std::thread::sleep(Duration::from_millis(500));
-    force.set([2.0, 0.5, 0.0, 0.0, 0.0, 0.05]);
+    force.set([1.0, 0.3, 0.0, 0.0, 0.0, 0.02]);
     std::thread::sleep(Duration::from_millis(100));
     force.set([0.0; 6]);
     let report = runner.join().unwrap().unwrap();
@@ -150,6 +150,7 @@ fn a_closed_loop_capture_replays_bit_for_bit_and_an_altered_output_is_caught() {
             }
         }
     }
+    println!("peak |q̇_c| {peak} rad/s");
     assert!(peak > 1e-3, "the push should move the command: peak {peak}");
 
     // Alter one recorded q̇_c entry by one ulp in a cycle in the middle.
