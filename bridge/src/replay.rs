@@ -7,8 +7,8 @@
 //!
 //! Compared per cycle in which the controller ran: `q̇_c` (`dq_command`), `q̈_c` (`ddq_command`)
 //! and, when `/transport/signals` was captured, every diagnostic signal. The command actually
-//! sent (`sent_command`, ramped by the supervisor on a stop) is *not* compared: it is the
-//! supervisor's, not the controller's. The one exception to bit equality: a signal that is ±0
+//! sent (`sent_command`) is compared only in cycles the supervisor left `running` (where it must
+//! be `q̇_c` itself); during a safety-stop ramp it is the supervisor's, not the controller's. The one exception to bit equality: a signal that is ±0
 //! matches either zero, because protobuf (proto3) does not encode a zero map value, so the
 //! capture's `Signals` lose the sign of zero (the repeated fields of `TransportCycle` keep it).
 
@@ -250,6 +250,11 @@ pub fn replay_bytes(bytes: &[u8]) -> Result<ReplayReport> {
         };
         cmp.slice("dq_command", &recorded_dq, &replayed_dq);
         cmp.slice("ddq_command", &recorded_ddq, &replayed_ddq);
+        // While the supervisor lets the controller through, what was sent is its output.
+        if c.supervisor == "running" {
+            let sent = joints("sent_command", c.cycle, &c.sent_command)?;
+            cmp.slice("sent_command", &sent, &replayed_dq);
+        }
         if let Some(recorded) = signals.get(&c.monotonic_ns) {
             cmp.report.signal_cycles += 1;
             let replayed = signal_values(&out.diagnostics);

@@ -131,8 +131,8 @@ fn a_closed_loop_capture_replays_bit_for_bit_and_an_altered_output_is_caught() {
     // The controller runs every cycle until the end-of-run ramp.
     assert!(report.compared + 15 >= run.cycles && report.compared < run.cycles);
     assert_eq!(report.signal_cycles, report.compared);
-    // 14 command values plus 36 signals per cycle.
-    assert_eq!(report.values_compared, report.compared * 50);
+    // 14 controller outputs, 7 sent values (all these cycles are `running`), 36 signals.
+    assert_eq!(report.values_compared, report.compared * 57);
     assert_eq!(report.first_mismatch, None, "{}", report.summary_text());
     assert_eq!(report.exit_code(), 0);
 
@@ -185,6 +185,15 @@ fn a_closed_loop_capture_replays_bit_for_bit_and_an_altered_output_is_caught() {
         }
     });
     assert_eq!(replay_file(&ramp_edited).unwrap().first_mismatch, None);
+    // While running, what was sent must be the controller's output itself.
+    let sent_edited = dir.join("sent.mcap");
+    rewrite(&bytes, &sent_edited, |c| {
+        if c.cycle == target {
+            c.sent_command[6] += 1e-9;
+        }
+    });
+    let m = replay_file(&sent_edited).unwrap().first_mismatch.unwrap();
+    assert_eq!((m.cycle, m.field.as_str()), (target, "sent_command[6]"));
 
     // The command line: exit codes 0, 1 and 2.
     let (code, out) = bridge_exit(&["replay"], &original);
