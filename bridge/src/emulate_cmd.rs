@@ -19,6 +19,10 @@ pub enum EmulateTarget {
     Netft(crate::emulate_sensors::NetftEmulateArgs),
     /// Rethink Sawyer behind the project's UDP interface.
     Sawyer(crate::emulate_sensors::SawyerEmulateArgs),
+    /// Xsens MTi-class device on a pseudo-terminal (Xbus serial).
+    Mti(crate::xsens_cmd::MtiEmulateArgs),
+    /// Xsens Awinda station or dongle with MTws on a pseudo-terminal (Xbus serial).
+    Mtw(crate::xsens_cmd::MtwEmulateArgs),
 }
 
 /// Options of `bridge emulate franka`.
@@ -124,5 +128,7 @@ pub fn run(target: EmulateTarget) -> anyhow::Result<()> {
         EmulateTarget::Sawyer(args) => {
             tokio::runtime::Runtime::new()?.block_on(crate::emulate_sensors::run_sawyer(args))
         }
+        EmulateTarget::Mti(args) => crate::xsens_cmd::run_emulate_mti(args),
+        EmulateTarget::Mtw(args) => crate::xsens_cmd::run_emulate_mtw(args),
     }
 }

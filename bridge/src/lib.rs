@@ -1,6 +1,7 @@
 //! The bridge's library: everything the `bridge` binary does, so that tests can call it.
 
 pub mod capture;
+pub mod capture_serial;
 pub mod config;
 pub mod decode;
 pub mod emulate_cmd;
@@ -10,3 +11,4 @@ pub mod rt;
 pub mod run;
 pub mod safety;
 pub mod sim_cmd;
+pub mod xsens_cmd;

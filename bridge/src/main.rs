@@ -47,6 +47,14 @@ enum Command {
         #[command(subcommand)]
         target: bridge::emulate_cmd::EmulateTarget,
     },
+    /// Read an Xsens device and print one JSON line per sample (statistics on stderr).
+    Read {
+        #[command(subcommand)]
+        target: bridge::xsens_cmd::ReadTarget,
+    },
+    /// Man-in-the-middle recorder of a serial line: forwards a real port to a pty and writes
+    /// both directions into an MCAP capture.
+    CaptureSerial(bridge::capture_serial::CaptureSerialArgs),
     /// Run a controller closed loop on real hardware or emulators (paper B transport on Sawyer).
     Run {
         /// The configuration file (TOML), e.g. configs/transport-sawyer-emulated.toml.
@@ -136,6 +144,18 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let report = bridge::run::run_file(&config, opts)?;
             println!("{}", report.summary_text());
             Ok(ExitCode::from(report.exit_code()))
+        }
+        Command::Read { target } => {
+            let stats = bridge::xsens_cmd::run_read(target)?;
+            Ok(if stats.samples > 0 {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
+        }
+        Command::CaptureSerial(args) => {
+            bridge::capture_serial::run(args)?;
+            Ok(ExitCode::SUCCESS)
         }
         Command::Emulate { target } => {
             bridge::emulate_cmd::run(target)?;
