@@ -59,7 +59,7 @@ pub struct CaptureSerialSummary {
     pub tx_frames: u64,
     /// Frames logged as unexpected (unknown id or Error), both directions.
     pub unexpected_frames: u64,
-    /// Bytes device → client the client did not read in time (dropped on the pty).
+    /// Bytes of RX chunks the client did not read in time (not or only partly delivered).
     pub rx_dropped_to_client: u64,
     /// Bytes of the finished MCAP file.
     pub file_bytes: u64,
@@ -183,6 +183,7 @@ async fn run_async(args: CaptureSerialArgs) -> anyhow::Result<CaptureSerialSumma
     let mut tx_side = SideDecoder::new("tx");
     let mut dev_buf = vec![0u8; 4096];
     let mut cli_buf = vec![0u8; 4096];
+    let mut client_stalled = false;
     let record = |capture: &mut Capture, dir: pb::Direction, data: &[u8]| {
         capture.raw_frame(&pb::RawFrame {
             monotonic_ns: epoch.elapsed().as_nanos() as u64,
@@ -209,7 +210,15 @@ async fn run_async(args: CaptureSerialArgs) -> anyhow::Result<CaptureSerialSumma
                 summary.rx_chunks += 1;
                 summary.rx_bytes += n as u64;
                 rx_side.push(data);
-                if !pty.write_within(data, Duration::from_millis(50)).await? {
+                // While the client is not reading, don't wait for it: the real port must be
+                // drained at line rate so its kernel buffer never overflows.
+                let patience = if client_stalled {
+                    Duration::ZERO
+                } else {
+                    Duration::from_millis(20)
+                };
+                client_stalled = !pty.write_within(data, patience).await?;
+                if client_stalled {
                     summary.rx_dropped_to_client += n as u64;
                 }
             }
@@ -219,6 +228,7 @@ async fn run_async(args: CaptureSerialArgs) -> anyhow::Result<CaptureSerialSumma
                     continue;
                 }
                 let data = cli_buf.get(..n).unwrap_or_default();
+                client_stalled = false;
                 record(&mut capture, pb::Direction::Tx, data)?;
                 summary.tx_chunks += 1;
                 summary.tx_bytes += n as u64;
