@@ -7,7 +7,8 @@
 #   bash scripts/demo.sh [SECONDS]        (default 15; capture in target/demo/)
 #
 # The emulated sensor reads only noise here (no operator is scripted yet, issue 7), so the arm
-# holds its home configuration while every layer runs; the run ends with a planned ramp-down.
+# holds its home configuration while every layer runs; the run ends with a planned ramp-down,
+# then `bridge inspect` summarises the capture and `bridge replay` checks it bit for bit.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds=${1:-15}
@@ -29,6 +30,10 @@ set +e
   --capture "$out/transport.mcap"
 rc=$?
 set -e
-ls -l "$out/transport.mcap"
-echo "demo: bridge run exited with $rc (0 = planned stop); capture: $out/transport.mcap"
-exit "$rc"
+[ "$rc" -eq 0 ] || { echo "demo: bridge run exited with $rc (3 = safety stop)"; exit "$rc"; }
+cleanup
+echo "== bridge inspect $out/transport.mcap"
+"$bridge" inspect "$out/transport.mcap"
+echo "== bridge replay $out/transport.mcap (re-runs the controller on the recorded inputs)"
+"$bridge" replay "$out/transport.mcap"
+echo "demo: ok; capture: $out/transport.mcap"
