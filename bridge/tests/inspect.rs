@@ -2,69 +2,19 @@
 //! summarised with the right counts, rates, timing, the end-of-run safety event and the run
 //! information; a truncated copy is still read up to the damage.
 
-use std::path::Path;
+mod common;
+
 use std::process::Command;
-use std::time::Duration;
 
 use bridge::inspect::{inspect_bytes, inspect_file};
-use bridge::run::{RunOptions, RunReport, run};
 use bridge::safety::StopReason;
-use drivers::netft::{NetFtEmulator, NetFtEmulatorConfig, SharedWrench};
-use drivers::sawyer::{SawyerEmulator, SawyerEmulatorConfig};
-
-/// Runs the transport loop for 1.5 s (50 Hz) with a push in the middle; returns the report.
-fn closed_loop_capture(path: &Path) -> RunReport {
-    let io = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .unwrap();
-    let force = SharedWrench::new([0.0; 6]);
-    let (robot, netft) = io.block_on(async {
-        let robot = SawyerEmulator::start(SawyerEmulatorConfig::default())
-            .await
-            .unwrap();
-        let netft = NetFtEmulator::start(NetFtEmulatorConfig::default(), Box::new(force.clone()))
-            .await
-            .unwrap();
-        (robot, netft)
-    });
-    let text = format!(
-        "[robot.sawyer]\naddress = \"{}\"\njoint_state_rate_hz = 100\n[sensors.netft]\ntransport = \"udp\"\naddress = \"127.0.0.1\"\nrdt_port = {}\ntcp_port = {}\nhttp_port = {}\nbias_on_start = false\n[controller.transport]\n[realtime]\nperiod_ms = 20.0\n[capture]\nchannels = [\"cycles\", \"signals\", \"timing\"]\n",
-        robot.addr(),
-        netft.rdt_addr().port(),
-        netft.tcp_addr().port(),
-        netft.http_addr().port(),
-    );
-    let loaded = bridge::config::LoadedConfig {
-        path: "inspect.toml".into(),
-        config: bridge::config::parse("inspect.toml", &text).unwrap(),
-        text,
-    };
-    let opts = RunOptions {
-        seconds: Some(1.5),
-        handle_signals: false,
-        capture_path: Some(path.to_owned()),
-        command_line: "test".into(),
-        ..RunOptions::default()
-    };
-    let runner = std::thread::spawn(move || run(&loaded, opts));
-    std::thread::sleep(Duration::from_millis(500));
-    force.set([1.0, 0.3, 0.0, 0.0, 0.0, 0.02]);
-    std::thread::sleep(Duration::from_millis(100));
-    force.set([0.0; 6]);
-    let report = runner.join().unwrap().unwrap();
-    drop(robot);
-    drop(netft);
-    report
-}
 
 #[test]
 fn inspect_lists_channels_timing_safety_events_and_run_info() {
     let dir = std::env::temp_dir().join(format!("bridge-inspect-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("run.mcap");
-    let run = closed_loop_capture(&path);
+    let run = common::closed_loop_capture(&path, "inspect.toml");
     assert_eq!(run.stop_reason, Some(StopReason::EndOfRun));
 
     let report = inspect_file(&path).unwrap();

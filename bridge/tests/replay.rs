@@ -2,64 +2,15 @@
 //! bit; the same capture with one recorded output altered is reported as a mismatch (exit 1);
 //! a file that is not a capture exits 2.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::Duration;
 
 use bridge::capture::{Capture, CaptureOptions, pb};
 use bridge::replay::{replay_bytes, replay_file};
-use bridge::run::{RunOptions, RunReport, run};
 use bridge::safety::StopReason;
-use drivers::netft::{NetFtEmulator, NetFtEmulatorConfig, SharedWrench};
-use drivers::sawyer::{SawyerEmulator, SawyerEmulatorConfig};
 use prost::Message as _;
-
-/// Runs the transport loop for 1.5 s (50 Hz) with a push in the middle; returns the report.
-fn closed_loop_capture(path: &Path) -> RunReport {
-    let io = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .unwrap();
-    let force = SharedWrench::new([0.0; 6]);
-    let (robot, netft) = io.block_on(async {
-        let robot = SawyerEmulator::start(SawyerEmulatorConfig::default())
-            .await
-            .unwrap();
-        let netft = NetFtEmulator::start(NetFtEmulatorConfig::default(), Box::new(force.clone()))
-            .await
-            .unwrap();
-        (robot, netft)
-    });
-    let text = format!(
-        "[robot.sawyer]\naddress = \"{}\"\njoint_state_rate_hz = 100\n[sensors.netft]\ntransport = \"udp\"\naddress = \"127.0.0.1\"\nrdt_port = {}\ntcp_port = {}\nhttp_port = {}\nbias_on_start = false\n[controller.transport]\n[realtime]\nperiod_ms = 20.0\n[capture]\nchannels = [\"cycles\", \"signals\", \"timing\"]\n",
-        robot.addr(),
-        netft.rdt_addr().port(),
-        netft.tcp_addr().port(),
-        netft.http_addr().port(),
-    );
-    let loaded = bridge::config::LoadedConfig {
-        path: "replay.toml".into(),
-        config: bridge::config::parse("replay.toml", &text).unwrap(),
-        text,
-    };
-    let opts = RunOptions {
-        seconds: Some(1.5),
-        handle_signals: false,
-        capture_path: Some(path.to_owned()),
-        command_line: "test".into(),
-        ..RunOptions::default()
-    };
-    let runner = std::thread::spawn(move || run(&loaded, opts));
-    std::thread::sleep(Duration::from_millis(500));
-    force.set([1.0, 0.3, 0.0, 0.0, 0.0, 0.02]);
-    std::thread::sleep(Duration::from_millis(100));
-    force.set([0.0; 6]);
-    let report = runner.join().unwrap().unwrap();
-    drop(robot);
-    drop(netft);
-    report
-}
 
 /// Rewrites `src` into `dst` through the capture writer, letting `edit` change each cycle.
 fn rewrite(src: &[u8], dst: &Path, mut edit: impl FnMut(&mut pb::TransportCycle)) {
@@ -119,7 +70,7 @@ fn a_closed_loop_capture_replays_bit_for_bit_and_an_altered_output_is_caught() {
     let dir: PathBuf = std::env::temp_dir().join(format!("bridge-replay-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let original = dir.join("run.mcap");
-    let run = closed_loop_capture(&original);
+    let run = common::closed_loop_capture(&original, "replay.toml");
     assert_eq!(run.ring_drops, 0);
     assert_eq!(run.stop_reason, Some(StopReason::EndOfRun), "planned end");
     assert!(run.cycles > 60, "about 75 cycles in 1.5 s: {}", run.cycles);
