@@ -12,6 +12,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
 mkdir -p target
+rm -f target/test-output.txt target/test-output-vcan.txt
 summary=()
 
 echo "== cargo fmt --check"
@@ -47,4 +48,6 @@ else
 fi
 
 for line in "${summary[@]}"; do echo "!! $line"; done
-echo "== all tests passed"
+# One closing line over every cargo test run above (workspace and VM).
+cat target/test-output.txt target/test-output-vcan.txt 2>/dev/null \
+  | awk '/^test result:/ {p += $4; f += $6; i += $8} END {printf "== all tests passed\n%d passed, %d failed, %d skipped\n", p, f, i}'
