@@ -162,6 +162,7 @@ impl RobotState {
 
     /// Decodes one datagram of `version`. Any size other than [`RobotState::size`],
     /// a NaN/infinite float, a bool byte other than 0/1 or an out-of-range mode is an error.
+    #[inline]
     pub fn decode(version: Version, bytes: &[u8]) -> Result<Self, FciError> {
         let mut out = Self::default();
         out.decode_into(version, bytes)?;
