@@ -195,7 +195,11 @@ impl TransportLoop {
         let Decision {
             command: sent,
             triggered,
-        } = self.supervisor.decide(start, fault, command.as_ref());
+        } = self
+            .supervisor
+            // The ramp runs on the loop's deadline grid, not on the jittery wake-up time, so a
+            // 0.2 s ramp ends after exactly 0.2 s / period cycles (and replays identically).
+            .decide(wake.deadline_ns, fault, command.as_ref());
         if let Some(velocity) = sent {
             io.command.publish(start, VelocityCommand { velocity });
             io.command_ready.notify_one();
