@@ -88,10 +88,13 @@ channels = ["cycles", "signals", "timing"]
     // Settle without force, then push the handle along x.
     std::thread::sleep(Duration::from_millis(800));
     let still = norm(&robot.measure().velocity);
-    force.set([5.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    force.set([3.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     // The emulated world has no contact compliance (the force does not drop as the arm
-    // yields), so a held push integrates up to the velocity limit: push briefly, then let go.
-    std::thread::sleep(Duration::from_millis(150));
+    // yields), so a held push integrates up to the velocity limit: push briefly (1 N above
+    // paper B's F_l0 = 2 N dead band; the one-side SMC response is bang-bang, so its duration,
+    // not its size, sets the speed reached: 80 ms keeps a push stretched by this VM's jitter
+    // far from the supervisor's velocity limit), then let go.
+    std::thread::sleep(Duration::from_millis(80));
     println!(
         "still {still} rad/s, pushed {} rad/s",
         norm(&robot.measure().velocity)
@@ -99,7 +102,7 @@ channels = ["cycles", "signals", "timing"]
     let moving = norm(&robot.measure().velocity);
     assert!(
         moving > 0.01 && moving > 2.0 * still,
-        "a 5 N push should move the arm: {still} rad/s before, {moving} rad/s after"
+        "a 3 N push should move the arm: {still} rad/s before, {moving} rad/s after"
     );
 
     force.set([0.0; 6]);
