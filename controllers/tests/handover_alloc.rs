@@ -4,8 +4,7 @@
 #[path = "handover_sim/mod.rs"]
 mod sim;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use assert_no_alloc::{AllocDisabler, assert_no_alloc, reset_violation_count, violation_count};
 
 use controllers::aism::{Aism, AismInput, AismParams};
 use controllers::handover::{
@@ -16,51 +15,22 @@ use controllers::model::Joints;
 use nalgebra::Vector3;
 use sim::{Q_READY, SimPanda};
 
-/// Counts allocations made by the current thread.
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only bumps a thread-local counter.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+/// Counts (de)allocations made by the current thread inside `assert_no_alloc` regions.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn allocations() -> u64 {
-    ALLOCS.with(|c| c.get())
-}
+static GLOBAL: AllocDisabler = AllocDisabler;
 
 #[test]
 fn handover_step_allocates_nothing_in_any_phase() {
     // The counter works.
-    let before = allocations();
-    let v = std::hint::black_box(vec![1u8; 16]);
-    assert!(allocations() > before);
-    drop(v);
+    reset_violation_count();
+    assert_no_alloc(|| drop(std::hint::black_box(vec![1u8; 16])));
+    assert!(violation_count() > 0);
+    reset_violation_count();
     let mut ctrl = HandoverController::new(HandoverParams::default());
     let mut robot = SimPanda::new(Joints::from(Q_READY));
     let dt = 1e-3;
     let mut feedback = GripperFeedback::default();
     let mut pending: Option<(u32, usize)> = None;
-    let mut in_step = 0u64;
     let mut seen = [false; 4];
     for k in 0..12_000usize {
         let inp = HandoverInput {
@@ -72,9 +42,7 @@ fn handover_step_allocates_nothing_in_any_phase() {
             hand_position: None,
             gripper: feedback,
         };
-        let before = allocations();
-        let out = ctrl.step(&inp);
-        in_step += allocations() - before;
+        let out = assert_no_alloc(|| ctrl.step(&inp));
         seen[match out.diagnostics.phase {
             Phase::Reach => 0,
             Phase::Grasp => 1,
@@ -110,12 +78,14 @@ fn handover_step_allocates_nothing_in_any_phase() {
         gripper: feedback,
     };
     bad.q[0] = f64::INFINITY;
-    let before = allocations();
-    let out = ctrl.step(&bad);
-    in_step += allocations() - before;
+    let out = assert_no_alloc(|| ctrl.step(&bad));
     assert!(out.fault.is_some());
     assert!(seen.iter().all(|s| *s), "all phases visited: {seen:?}");
-    assert_eq!(in_step, 0, "allocations inside HandoverController::step");
+    assert_eq!(
+        violation_count(),
+        0,
+        "(de)allocations inside HandoverController::step"
+    );
 }
 
 #[test]
@@ -124,7 +94,7 @@ fn aism_step_allocates_nothing() {
     let mut robot = SimPanda::new(Joints::from(Q_READY));
     robot.set_payload(Some(1.5));
     let q_ref = Joints::from(Q_READY) + Joints::from_element(0.1);
-    let mut in_step = 0u64;
+    reset_violation_count();
     for _ in 0..2000 {
         let inp = AismInput {
             dt: 1e-3,
@@ -135,10 +105,8 @@ fn aism_step_allocates_nothing() {
             ddq_ref: Joints::zeros(),
             mass: robot.nominal.mass_matrix(&robot.q),
         };
-        let before = allocations();
-        let out = ctrl.step(&inp).unwrap();
-        in_step += allocations() - before;
+        let out = assert_no_alloc(|| ctrl.step(&inp)).unwrap();
         robot.step(&out.tau, 1e-3);
     }
-    assert_eq!(in_step, 0);
+    assert_eq!(violation_count(), 0);
 }

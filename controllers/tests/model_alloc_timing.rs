@@ -2,45 +2,16 @@
 //! timing test also prints how long they take (figures, not asserted; meaningful with
 //! `--release`).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use assert_no_alloc::{AllocDisabler, assert_no_alloc, reset_violation_count, violation_count};
 use std::hint::black_box;
 use std::time::Instant;
 
 use controllers::model::panda::{Frame, Panda, Payload};
 use controllers::model::{Joints, RigidBodyInertia, sawyer};
 
-/// Counts allocations made by the current thread.
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only bumps a thread-local counter.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+/// Counts (de)allocations made by the current thread inside `assert_no_alloc` regions.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn allocations() -> u64 {
-    ALLOCS.with(|c| c.get())
-}
+static GLOBAL: AllocDisabler = AllocDisabler;
 
 fn q_c() -> Joints {
     Joints::from_column_slice(&[0.1, -0.5, 0.3, -2.0, 0.4, 1.8, -0.6])
@@ -62,34 +33,34 @@ fn model_functions_do_not_allocate() {
     let qs = Joints::from_column_slice(&sawyer::NEUTRAL);
     // Warm up lazily initialised constants.
     let _ = sawyer::forward_kinematics(&qs);
-    let before = allocations();
-    for frame in [Frame::Flange, Frame::Hand, Frame::Tcp] {
-        black_box(p.pose(black_box(&q), frame));
-        black_box(p.jacobian(&q, frame));
-        black_box(p.jacobian_tool(&q, frame));
-        black_box(p.pose_and_jacobian(&q, frame));
-    }
-    black_box(p.mass_matrix(&q));
-    black_box(p.gravity(&q));
-    black_box(p.coriolis(&q, &dq));
-    black_box(p.rnea(&q, &dq, &ddq));
-    black_box(p.forward_dynamics(&q, &dq, &ddq));
-    black_box(Panda::friction(&dq));
-    black_box(Panda::limits());
-    p.set_payload(Some(payload()));
-    black_box(p.mass_matrix(&q));
-    p.set_payload(None);
-    black_box(sawyer::forward_kinematics(black_box(&qs)));
-    black_box(sawyer::jacobian_base(&qs));
-    black_box(sawyer::jacobian_tool(&qs));
-    black_box(sawyer::kinematics(&qs));
-    black_box(sawyer::limits());
-    let after = allocations();
-    assert_eq!(after - before, 0, "model functions allocated");
+    reset_violation_count();
+    assert_no_alloc(|| {
+        for frame in [Frame::Flange, Frame::Hand, Frame::Tcp] {
+            black_box(p.pose(black_box(&q), frame));
+            black_box(p.jacobian(&q, frame));
+            black_box(p.jacobian_tool(&q, frame));
+            black_box(p.pose_and_jacobian(&q, frame));
+        }
+        black_box(p.mass_matrix(&q));
+        black_box(p.gravity(&q));
+        black_box(p.coriolis(&q, &dq));
+        black_box(p.rnea(&q, &dq, &ddq));
+        black_box(p.forward_dynamics(&q, &dq, &ddq));
+        black_box(Panda::friction(&dq));
+        black_box(Panda::limits());
+        p.set_payload(Some(payload()));
+        black_box(p.mass_matrix(&q));
+        p.set_payload(None);
+        black_box(sawyer::forward_kinematics(black_box(&qs)));
+        black_box(sawyer::jacobian_base(&qs));
+        black_box(sawyer::jacobian_tool(&qs));
+        black_box(sawyer::kinematics(&qs));
+        black_box(sawyer::limits());
+    });
+    assert_eq!(violation_count(), 0, "model functions (de)allocated");
     // The counter works: a Vec does allocate.
-    let v: Vec<u8> = black_box(Vec::with_capacity(16));
-    assert!(allocations() > after);
-    drop(v);
+    assert_no_alloc(|| drop(black_box(Vec::<u8>::with_capacity(16))));
+    assert!(violation_count() > 0);
 }
 
 /// Runs `f` in 10 batches of `n` calls; returns the best batch's ns per call (the machine is

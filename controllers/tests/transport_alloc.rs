@@ -1,41 +1,13 @@
 //! The transport step allocates nothing after construction (counting global allocator).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use assert_no_alloc::{AllocDisabler, assert_no_alloc, reset_violation_count, violation_count};
 
 use controllers::model::Joints;
 use controllers::transport::{TransportController, TransportInput, TransportParams};
 
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only counts (per thread, no allocation itself).
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+/// Counts (de)allocations made by the current thread inside `assert_no_alloc` regions.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn allocations() -> u64 {
-    ALLOCS.with(|c| c.get())
-}
+static GLOBAL: AllocDisabler = AllocDisabler;
 
 #[test]
 fn transport_step_does_not_allocate() {
@@ -44,10 +16,10 @@ fn transport_step_does_not_allocate() {
     let mut q = Joints::from(p.q0);
     let mut dq = Joints::zeros();
     // Sanity: the counter sees allocations.
-    let before = allocations();
-    let v = std::hint::black_box(vec![1u8; 16]);
-    assert!(allocations() > before && v.len() == 16);
-    let before = allocations();
+    reset_violation_count();
+    assert_no_alloc(|| drop(std::hint::black_box(vec![1u8; 16])));
+    assert!(violation_count() > 0);
+    reset_violation_count();
     for k in 0..500 {
         let t = k as f64 * 0.02;
         let input = TransportInput {
@@ -63,9 +35,9 @@ fn transport_step_does_not_allocate() {
                 0.4 * t.cos(),
             ],
         };
-        let out = c.step(std::hint::black_box(&input));
+        let out = assert_no_alloc(|| c.step(std::hint::black_box(&input)));
         dq = out.dq_command;
         q += dq * 0.02;
     }
-    assert_eq!(allocations() - before, 0, "allocations inside step");
+    assert_eq!(violation_count(), 0, "(de)allocations inside step");
 }
