@@ -3,38 +3,11 @@
 //! decodes re-encodes byte-identically, asserted inside `protocol::fci::fuzz`), and explicit
 //! error variants for truncated, oversized, bad-enum, bad-bool and NaN inputs.
 
+mod common;
+use common::{Rng, corpus};
+
 use protocol::fci::gripper;
 use protocol::fci::*;
-use std::path::PathBuf;
-
-/// splitmix64: small, deterministic, good enough to drive mutations.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
-
-fn corpus(target: &str) -> Vec<Vec<u8>> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("fuzz/corpus")
-        .join(target);
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .map(|e| e.unwrap().path())
-        .collect();
-    files.sort();
-    let seeds: Vec<Vec<u8>> = files.iter().map(|p| std::fs::read(p).unwrap()).collect();
-    assert!(!seeds.is_empty(), "empty corpus {target}");
-    seeds
-}
 
 fn tcp_decodes(msg: &[u8]) -> bool {
     Version::ALL

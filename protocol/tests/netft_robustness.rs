@@ -2,43 +2,15 @@
 //! (deterministic PRNG) through the fuzz entry points, which panic on any failure; and
 //! explicit checks that bad inputs give the specific error.
 
+mod common;
+use common::{Rng, corpus};
+
 use protocol::netft::can::{CanFrame, CanMessage};
 use protocol::netft::rdt::{self, RdtRecord, RdtRequest};
 use protocol::netft::tcp::{CalInfoReply, ReadFtReply, TcpRequest};
 use protocol::netft::{NetFtSettings, NetftError, fuzz};
-use std::path::PathBuf;
 
 const ITERATIONS: usize = 1_000_000;
-
-/// SplitMix64: small, deterministic, good enough to drive mutations.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
-
-fn corpus(target: &str) -> Vec<Vec<u8>> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("fuzz/corpus")
-        .join(target);
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .map(|e| e.unwrap().path())
-        .collect();
-    files.sort();
-    let seeds: Vec<_> = files.iter().map(|p| std::fs::read(p).unwrap()).collect();
-    assert!(!seeds.is_empty(), "empty corpus {target}");
-    seeds
-}
 
 /// Structure-aware mutation of a seed, or (1 in 4) fresh random bytes.
 fn mutate(rng: &mut Rng, seeds: &[Vec<u8>], max_len: usize, out: &mut Vec<u8>) {

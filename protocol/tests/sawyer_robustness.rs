@@ -2,37 +2,14 @@
 //! PRNG) through the fuzz entry point, which panics on any failure; and the specific errors of
 //! truncated, oversized and bad-value input.
 
+mod common;
+use common::{Rng, corpus};
+
 use protocol::sawyer::{SawyerError, decode_datagram, fuzz};
-use std::path::PathBuf;
-
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
-
-fn corpus() -> Vec<Vec<u8>> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/sawyer");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    files.sort();
-    files.iter().map(|p| std::fs::read(p).unwrap()).collect()
-}
 
 #[test]
 fn every_corpus_seed_is_a_valid_datagram() {
-    let seeds = corpus();
+    let seeds = corpus("sawyer");
     assert_eq!(seeds.len(), 13);
     for s in &seeds {
         assert!(decode_datagram(s).is_ok(), "{}", hex::encode(s));
@@ -42,7 +19,7 @@ fn every_corpus_seed_is_a_valid_datagram() {
 
 #[test]
 fn survives_a_million_mutations() {
-    let seeds = corpus();
+    let seeds = corpus("sawyer");
     let mut rng = Rng(0x5a3e_7e12);
     let mut buf: Vec<u8> = Vec::with_capacity(2048);
     let mut accepted = 0usize;
@@ -94,7 +71,7 @@ fn survives_a_million_mutations() {
 
 #[test]
 fn truncation_oversize_and_bad_values() {
-    for seed in corpus() {
+    for seed in corpus("sawyer") {
         for n in 0..seed.len() {
             // No prefix panics; each is either a typed error or (rarely) a valid datagram.
             let _ = decode_datagram(&seed[..n]);
