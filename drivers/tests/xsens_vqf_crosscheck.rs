@@ -26,7 +26,7 @@ const SECONDS: usize = 40;
 /// line-by-line port of the same C++ in the same precision (f64), fed identical inputs, so
 /// the two agree up to float rounding (libm sin/cos/exp/atan2 and operation order): the
 /// measured maximum is 1.3e-14° (bias estimates bit-identical). A porting error or a
-/// parameter mismatch shows up as 0.01° to degrees; 1e-6° sits far from both.
+/// parameter mismatch is far larger (tau_acc 3.3 s instead of 3 s: 0.066°); 1e-6° separates them.
 const MAX_ANGLE_DEG: f64 = 1e-6;
 
 fn repo_root() -> PathBuf {
