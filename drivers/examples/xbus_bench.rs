@@ -80,11 +80,14 @@ fn raw_reads(path: std::path::PathBuf, rate: u16, seconds: f64) -> std::io::Resu
         port.write_all(&f.to_bytes().map_err(std::io::Error::other)?)?;
         std::thread::sleep(Duration::from_millis(20));
     }
-    // Skip the replies and the first frames while the stream settles.
+    // Skip the replies and the first frames while the stream settles (the recording then
+    // starts mid-frame: the framer skips that partial frame).
     let mut buf = vec![0u8; 4096];
     let settle = Instant::now() + Duration::from_millis(300);
     while Instant::now() < settle {
-        port.read(&mut buf)?;
+        if port.read(&mut buf)? == 0 {
+            break;
+        }
     }
     let mut reads = Vec::new();
     let end = Instant::now() + Duration::from_secs_f64(seconds);
