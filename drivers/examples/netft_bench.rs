@@ -13,6 +13,9 @@
 //! set up by `scripts/peers/netft/setup.sh`). Both measure over the same window: from the
 //! first sample, `--seconds` long, CPU from `getrusage(RUSAGE_SELF)` (all threads).
 
+mod bench_util;
+
+use bench_util::{arg, cpu_times};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
 use std::process::Command;
@@ -22,28 +25,6 @@ use drivers::netft::{
     CalibrationFrom, ConstantWrench, NetFtDriver, NetFtDriverConfig, NetFtEmulator,
     NetFtEmulatorConfig, SensorModel,
 };
-
-/// Process CPU time (user, system) in seconds, all threads.
-fn cpu_times() -> (f64, f64) {
-    let mut u = std::mem::MaybeUninit::<libc::rusage>::zeroed();
-    // SAFETY: getrusage fills the struct it is given; RUSAGE_SELF is always valid.
-    let rc = unsafe { libc::getrusage(libc::RUSAGE_SELF, u.as_mut_ptr()) };
-    if rc != 0 {
-        return (f64::NAN, f64::NAN);
-    }
-    // SAFETY: initialised by the successful call above (and zeroed before it).
-    let u = unsafe { u.assume_init() };
-    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    (tv(u.ru_utime), tv(u.ru_stime))
-}
-
-fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 /// Child mode: our driver against the emulator at `ip` for `seconds`; prints one JSON line.
 fn run_driver(ip: IpAddr, rdt: u16, tcp: u16, http: u16, seconds: f64) -> Result<(), String> {

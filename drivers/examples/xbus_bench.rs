@@ -14,6 +14,9 @@
 //! 3. `MtiDriver` against a fresh emulator at the same rate for `--seconds`: samples, gaps and
 //!    this process's CPU (driver and emulator share it).
 
+mod bench_util;
+
+use bench_util::{arg, cpu_times};
 use std::io::{Read, Write};
 use std::time::{Duration, Instant};
 
@@ -23,25 +26,10 @@ use drivers::xsens::motion::ConstantRotation;
 use drivers::xsens::quat;
 use protocol::xbus::{Frame, Framer, MessageId, MtData2};
 
-fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
 /// Process CPU seconds (user + system), all threads.
 fn cpu_seconds() -> f64 {
-    let mut u = std::mem::MaybeUninit::<libc::rusage>::zeroed();
-    // SAFETY: getrusage fills the struct it is given; RUSAGE_SELF is always valid.
-    if unsafe { libc::getrusage(libc::RUSAGE_SELF, u.as_mut_ptr()) } != 0 {
-        return f64::NAN;
-    }
-    // SAFETY: initialised by the successful call above (and zeroed before it).
-    let u = unsafe { u.assume_init() };
-    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    tv(u.ru_utime) + tv(u.ru_stime)
+    let (u, s) = cpu_times();
+    u + s
 }
 
 fn source() -> Box<ConstantRotation> {
