@@ -395,7 +395,7 @@ fn raw_pty_bytes_against_xsens_mti() {
         .build()
         .expect("runtime");
     let mut coverage = Coverage::new();
-    for p in [Precision::Float32, Precision::Float64, Precision::Fixed1220] {
+    for p in ALL_PRECISIONS {
         let cfg = MtiEmulatorConfig {
             max_rate: 400,
             ..MtiEmulatorConfig::default()
@@ -436,8 +436,5 @@ fn raw_pty_bytes_against_xsens_mti() {
         drop(emu);
     }
     print_coverage(&coverage);
-    assert_eq!(
-        coverage,
-        expected_coverage(&[Precision::Float32, Precision::Fixed1220, Precision::Float64])
-    );
+    assert_eq!(coverage, expected_coverage(&ALL_PRECISIONS));
 }
