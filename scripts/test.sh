@@ -25,6 +25,7 @@ cargo clippy -p drivers --features vcan-tests --tests --quiet -- -D warnings
 if [ "${HRC_SKIP_INTEROP:-0}" != 1 ]; then
   echo "== third-party peers (PyPI venvs)"
   bash scripts/peers/franka/setup.sh
+  bash scripts/peers/franka-sim/setup.sh
   bash scripts/peers/netft/setup.sh
   bash scripts/peers/can/setup.sh
 else

@@ -2,128 +2,34 @@
 //! pylibfranka 0.21.3 (libfranka 0.21.3, FCI v10) and panda-python 1.1.1 (libfranka 0.9.2, v5),
 //! installed by `scripts/peers/franka/setup.sh` into `<repo>/.venv-franka`.
 //!
-//! libfranka always connects to port 1337 (1338 for the hand), so each test re-runs itself
-//! inside a private network namespace (`unshare --net`, `lo` up) when it can; otherwise it
-//! uses a loopback address of its own (127.77.x.y). If the venv is missing the tests FAIL,
-//! unless `HRC_SKIP_INTEROP=1`, in which case they print "skipped: ..." and return.
+//! franka-rs 0.4.0 (pure-Rust client, v10 with a v5 fallback) runs from the same venv.
+//!
+//! Each test runs inside a private network namespace (helpers in `common/`: libfranka always
+//! uses port 1337). If the venv is missing the tests FAIL, unless `HRC_SKIP_INTEROP=1`, in which
+//! case they print "skipped: ..." and return.
 
-use std::net::{IpAddr, Ipv4Addr};
-use std::path::PathBuf;
-use std::process::{Command, Stdio};
+mod common;
+
+use std::net::IpAddr;
 use std::sync::atomic::Ordering;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
+use common::{in_private_network, require_peer, run_peer};
 use drivers::franka::gripper_server::GripperServerConfig;
 use drivers::franka::gripper_sim::HandConfig;
 use drivers::franka::{AcceptVersion, Emulator, EmulatorConfig, EmulatorHandle};
 
-const NETNS_ENV: &str = "HRC_FRANKA_NETNS";
-
-fn repo_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map(PathBuf::from)
-        .unwrap_or_default()
-}
-
-/// The venv's python, or the reason it cannot be used.
-fn venv_python(module: &str) -> Result<PathBuf, String> {
-    let py = repo_root().join(".venv-franka/bin/python");
-    if !py.exists() {
-        return Err(format!(
-            "{} is missing; run `bash scripts/peers/franka/setup.sh`",
-            py.display()
-        ));
-    }
-    let ok = Command::new(&py)
-        .args(["-c", &format!("import {module}")])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !ok {
-        return Err(format!(
-            "python module {module} is not installed in {}; run `bash scripts/peers/franka/setup.sh`",
-            py.display()
-        ));
-    }
-    Ok(py)
-}
-
-/// Returns the python to use, or `None` after printing "skipped" (only with HRC_SKIP_INTEROP=1).
-fn require_peer(module: &str) -> Option<PathBuf> {
-    match venv_python(module) {
-        Ok(p) => Some(p),
-        Err(why) => {
-            if std::env::var("HRC_SKIP_INTEROP").as_deref() == Ok("1") {
-                println!("skipped: {why} (HRC_SKIP_INTEROP=1)");
-                None
-            } else {
-                panic!("interop peer unavailable: {why}. Set HRC_SKIP_INTEROP=1 to skip.");
-            }
-        }
-    }
-}
-
-fn unshare_works() -> bool {
-    Command::new("unshare")
-        .args(["--net", "true"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false)
-}
-
-/// Runs `test` in a private network namespace by re-executing this test binary there.
-/// Returns `Some(ip)` when the caller should run the body itself (inside the namespace, or
-/// with a private loopback address when namespaces are unavailable), `None` when the
-/// re-executed child already ran it (and passed).
-fn in_private_network(test: &str) -> Option<IpAddr> {
-    if std::env::var(NETNS_ENV).as_deref() == Ok("1") {
-        return Some(IpAddr::V4(Ipv4Addr::LOCALHOST));
-    }
-    if !unshare_works() {
-        let pid = std::process::id();
-        let ip = Ipv4Addr::new(127, 77, (pid >> 8) as u8, (pid as u8).max(2));
-        println!("note: unshare --net unavailable; using {ip} on the host loopback");
-        return Some(IpAddr::V4(ip));
-    }
-    let exe = std::env::current_exe().expect("test binary path");
-    let out = Command::new("unshare")
-        .args([
-            "--net",
-            "--",
-            "sh",
-            "-c",
-            "ip link set lo up && exec \"$@\"",
-            "sh",
-        ])
-        .arg(exe)
-        .args(["--exact", test, "--nocapture", "--test-threads=1"])
-        .env(NETNS_ENV, "1")
-        .output()
-        .expect("run test in namespace");
-    print!("{}", String::from_utf8_lossy(&out.stdout));
-    eprint!("{}", String::from_utf8_lossy(&out.stderr));
-    assert!(
-        out.status.success(),
-        "{test} failed inside the network namespace"
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        stdout.contains("1 passed"),
-        "{test}: the namespaced run did not execute the test"
-    );
-    None
-}
-
 fn start(ip: IpAddr, gripper: bool) -> EmulatorHandle {
+    start_with(ip, gripper, AcceptVersion::Any, 0)
+}
+
+/// An emulator on `ip`:1337 accepting `accept`, recording the first `record` commands.
+fn start_with(ip: IpAddr, gripper: bool, accept: AcceptVersion, record: usize) -> EmulatorHandle {
     Emulator::start(EmulatorConfig {
         bind: ip,
         port: 1337,
-        accept: AcceptVersion::Any,
+        accept,
+        record_commands: record,
         gripper: gripper.then(|| GripperServerConfig {
             port: 1338,
             state_rate_hz: 20.0,
@@ -136,46 +42,6 @@ fn start(ip: IpAddr, gripper: bool) -> EmulatorHandle {
         ..EmulatorConfig::default()
     })
     .expect("emulator binds 1337 (is another one running?)")
-}
-
-/// Runs a peer script with a hard timeout; returns (exit ok, stdout JSON line).
-fn run_peer(py: &PathBuf, script: &str, args: &[&str]) -> (bool, serde_json::Value, String) {
-    let path = repo_root().join("scripts/peers/franka").join(script);
-    let mut child = Command::new(py)
-        .arg(&path)
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn python");
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().expect("wait") {
-            break s;
-        }
-        if t0.elapsed() > Duration::from_secs(60) {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("{script} hung for 60 s");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let mut stdout = String::new();
-    let mut stderr = String::new();
-    use std::io::Read;
-    if let Some(mut o) = child.stdout.take() {
-        let _ = o.read_to_string(&mut stdout);
-    }
-    if let Some(mut e) = child.stderr.take() {
-        let _ = e.read_to_string(&mut stderr);
-    }
-    println!("{script} {args:?}: {}", stdout.trim());
-    let json = stdout
-        .lines()
-        .rev()
-        .find_map(|l| serde_json::from_str(l).ok())
-        .unwrap_or(serde_json::Value::Null);
-    (status.success(), json, stderr)
 }
 
 fn torque_runs(module: &str, script: &str, test: &str) {
@@ -374,4 +240,170 @@ fn panda_python_gripper_with_concurrent_stop() {
             .contains("aborted"),
         "{json}"
     );
+}
+
+/// libfranka 0.9.2's own rate limiter (`Robot::control(cb, limit_rate, cutoff_frequency=1000)`,
+/// so the low-pass filter is off) on a 5 Nm step on joint 1, as the robot received it.
+#[test]
+fn panda_python_v5_libfranka_rate_limiter_on_and_off() {
+    let Some(py) = require_peer("panda_py") else {
+        return;
+    };
+    let Some(ip) = in_private_network("panda_python_v5_libfranka_rate_limiter_on_and_off") else {
+        return;
+    };
+    let host = ip.to_string();
+    let step_at = 100usize;
+
+    // Rate limiting on: 2000 callbacks; the robot receives 0, then a ramp of at most 1 Nm per
+    // cycle up to 5 Nm (libfranka's kMaxTorqueRate = 1000 - 1e-3 Nm/s against state.tau_J_d),
+    // then back down, and the motion finishes.
+    let emu = start_with(ip, false, AcceptVersion::V5, 4000);
+    let (ok, json, err) = run_peer(
+        &py,
+        "panda_py_rate_limit.py",
+        &[&host, "--limit-rate", "on", "--cycles", "2000"],
+    );
+    assert!(ok, "rate limit on: {json} {err}");
+    assert_eq!(json["result"], "finished", "{json}");
+    assert_eq!(json["callbacks"], 2000);
+    assert_eq!(emu.stats.motions_finished.load(Ordering::Relaxed), 1);
+    assert_eq!(emu.stats.reflexes.load(Ordering::Relaxed), 0);
+    let rx = emu.stats.received_commands();
+    assert!(rx.len() >= 1900, "{} commands recorded", rx.len());
+    assert!(rx.last().is_some_and(|c| c.finished));
+    let tau1: Vec<f64> = rx.iter().map(|c| c.tau_j_d[0]).collect();
+    let mut max_step = 0.0f64;
+    for w in tau1.windows(2) {
+        max_step = max_step.max((w[1] - w[0]).abs());
+    }
+    // Consecutive commands may be two cycles apart after a lost one; the bound is per cycle.
+    for w in rx.windows(2) {
+        let cycles = (w[1].message_id - w[0].message_id).max(1) as f64;
+        let step = (w[1].tau_j_d[0] - w[0].tau_j_d[0]).abs();
+        assert!(
+            step <= cycles * (1.0 - 1e-6) + 1e-9,
+            "{step} Nm over {cycles} cycles at message {}",
+            w[1].message_id
+        );
+    }
+    let peak = tau1.iter().cloned().fold(0.0, f64::max);
+    assert!(
+        (peak - 5.0).abs() < 1e-9,
+        "the ramp reaches the 5 Nm step: {peak}"
+    );
+    let first_nonzero = tau1
+        .iter()
+        .position(|t| *t != 0.0)
+        .expect("the step arrives");
+    // The first command of the step is about 1 Nm (0.999999), never the step itself.
+    assert!(
+        (tau1[first_nonzero] - 0.999_999).abs() < 1e-6,
+        "first step command {}",
+        tau1[first_nonzero]
+    );
+    let ramp: Vec<f64> = tau1[first_nonzero..first_nonzero + 6].to_vec();
+    println!("rate limit on: max step {max_step:.6} Nm/cycle, ramp {ramp:?}");
+    assert!(max_step > 0.99 && max_step < 1.0, "{max_step}");
+    assert!(
+        tau1.iter()
+            .skip(first_nonzero + 5)
+            .take(20)
+            .any(|t| *t == 5.0)
+    );
+    drop(emu);
+
+    // Rate limiting off: the step arrives at once, above the robot's 1000 Nm/s
+    // (1 Nm per cycle) torque-rate limit, so the robot aborts the motion with
+    // controller_torque_discontinuity (Franka docs; spec 2.10) and libfranka raises it.
+    let emu = start_with(ip, false, AcceptVersion::V5, 4000);
+    let (ok, json, err) = run_peer(
+        &py,
+        "panda_py_rate_limit.py",
+        &[&host, "--limit-rate", "off", "--cycles", "2000"],
+    );
+    assert!(ok, "rate limit off: {json} {err}");
+    assert_eq!(json["result"], "control_exception", "{json}");
+    let msg = json["error"].as_str().unwrap_or_default();
+    assert!(msg.contains("controller_torque_discontinuity"), "{msg}");
+    assert!(
+        json["recovered_mode"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("Idle"),
+        "{json}"
+    );
+    let callbacks = json["callbacks"].as_u64().unwrap_or(0);
+    assert!(
+        (step_at as u64..step_at as u64 + 25).contains(&callbacks),
+        "libfranka stopped calling back soon after the step: {callbacks}"
+    );
+    assert_eq!(emu.stats.motions_finished.load(Ordering::Relaxed), 0);
+    assert_eq!(emu.stats.reflexes.load(Ordering::Relaxed), 1);
+    assert_eq!(
+        *emu.stats.last_reflex.lock().unwrap(),
+        vec!["controller_torque_discontinuity".to_owned()]
+    );
+    let rx = emu.stats.received_commands();
+    let first_nonzero = rx
+        .iter()
+        .position(|c| c.tau_j_d[0] != 0.0)
+        .expect("the step arrives");
+    assert_eq!(rx[first_nonzero].tau_j_d[0], 5.0, "the whole step at once");
+    assert!(first_nonzero > 0 && rx[first_nonzero - 1].tau_j_d[0] == 0.0);
+    assert_eq!(
+        rx.len(),
+        first_nonzero + 1,
+        "nothing is accepted after the aborting command"
+    );
+}
+
+/// franka-rs 0.4.0 against a v5-only robot: its v10 Connect is rejected (with version 5), it
+/// reconnects as v5, reads a state, and runs its 1 kHz joint target loop (its own joint
+/// impedance torques) holding the pose and nudging joint 7, then stops with Move Success.
+#[test]
+fn franka_rs_v10_to_v5_fallback_connects_and_holds() {
+    let Some(py) = require_peer("franka") else {
+        return;
+    };
+    let Some(ip) = in_private_network("franka_rs_v10_to_v5_fallback_connects_and_holds") else {
+        return;
+    };
+    let emu = start_with(ip, false, AcceptVersion::V5, 10_000);
+    let (ok, json, err) = run_peer(
+        &py,
+        "franka_rs_hold.py",
+        &[&ip.to_string(), "--hold-s", "1.5", "--dq7", "0.02"],
+    );
+    assert!(ok, "franka-rs run failed: {json} {err}");
+    assert_eq!(json["fci_version"], 5, "{json}");
+    assert_eq!(json["result"], "finished");
+    assert_eq!(json["mode_during"], "move");
+    assert_eq!(json["final_mode"], "idle");
+    // The v10 attempt was refused, the v5 one accepted.
+    assert_eq!(emu.stats.rejected.load(Ordering::Relaxed), 1);
+    assert_eq!(emu.stats.connections.load(Ordering::Relaxed), 1);
+    assert_eq!(emu.stats.motions_finished.load(Ordering::Relaxed), 1);
+    assert_eq!(emu.stats.reflexes.load(Ordering::Relaxed), 0);
+    let m = *emu.stats.last_motion.lock().unwrap();
+    println!("franka-rs motion: {m:?}");
+    assert!(m.cycles >= 1400, "held for about 1.5 s: {m:?}");
+    assert!(m.commands_received * 100 >= m.cycles * 95, "{m:?}");
+    // Holding: the joints stay where they were, joint 7 follows the 0.02 rad nudge.
+    let q0 = &json["first_state"]["q"];
+    let q1 = &json["q_end"];
+    for j in 0..6 {
+        let d = q1[j].as_f64().unwrap_or(f64::NAN) - q0[j].as_f64().unwrap_or(f64::NAN);
+        assert!(d.abs() < 5e-3, "joint {} drifted {d} rad", j + 1);
+    }
+    let d7 = json["dq7_moved"].as_f64().unwrap_or(f64::NAN);
+    assert!((d7 - 0.02).abs() < 5e-3, "joint 7 moved {d7} rad");
+    // Its torques are continuous: no command stepped by more than 1 Nm.
+    let rx = emu.stats.received_commands();
+    assert!(!rx.is_empty());
+    for w in rx.windows(2) {
+        for j in 0..7 {
+            assert!((w[1].tau_j_d[j] - w[0].tau_j_d[j]).abs() <= 1.0 + 1e-6);
+        }
+    }
 }

@@ -87,6 +87,9 @@ pub struct EmulatorConfig {
     pub gripper: Option<GripperServerConfig>,
     /// How long to wait for Connect after a TCP accept.
     pub connect_timeout: Duration,
+    /// Keep the first N commands the robot accepted ([`EmulatorStats::received`]); 0 keeps none.
+    /// The space is reserved when the emulator binds, so recording never allocates at 1 kHz.
+    pub record_commands: usize,
 }
 
 impl std::fmt::Debug for EmulatorConfig {
@@ -97,6 +100,7 @@ impl std::fmt::Debug for EmulatorConfig {
             .field("accept", &self.accept)
             .field("faults", &self.faults)
             .field("gripper", &self.gripper)
+            .field("record_commands", &self.record_commands)
             .finish_non_exhaustive()
     }
 }
@@ -112,6 +116,7 @@ impl Default for EmulatorConfig {
             physics: Arc::new(|| Box::new(SimpleJointPhysics::new(Q_READY))),
             gripper: None,
             connect_timeout: Duration::from_secs(5),
+            record_commands: 0,
         }
     }
 }
@@ -151,6 +156,56 @@ pub struct EmulatorStats {
     pub last_motion: Mutex<MotionCounters>,
     /// Names of the reflex_reason bits of the last abort.
     pub last_reflex: Mutex<Vec<String>>,
+    /// The commands the robot accepted for their cycle, in order, across connections (the
+    /// first [`EmulatorConfig::record_commands`]).
+    pub received: Mutex<Vec<ReceivedCommand>>,
+}
+
+/// One command that answered the state sent last, as the robot received it (before its own
+/// checks: a command that then raised a reflex is recorded too).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ReceivedCommand {
+    /// The state's (and so the command's) message_id.
+    pub message_id: u64,
+    /// State datagram sent → this command received, ns. The arrival time is the kernel's
+    /// receive timestamp of the datagram (`SIOCGSTAMPNS`), so the emulator's 100 µs poll does
+    /// not quantise it; where the kernel has none, the time the poll saw it.
+    pub latency_ns: u64,
+    /// The commanded joint torques `tau_J_d`, Nm.
+    pub tau_j_d: [f64; 7],
+    /// `torque_command_finished` or `motion_generation_finished` was set.
+    pub finished: bool,
+}
+
+/// CLOCK_REALTIME now, ns (the clock of the kernel's socket receive timestamps).
+fn realtime_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec into the valid, exclusively borrowed `ts`.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    (ts.tv_sec as u64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(ts.tv_nsec as u64)
+}
+
+/// The kernel's receive timestamp (CLOCK_REALTIME, ns) of the datagram `udp` returned last.
+fn last_receive_timestamp_ns(udp: &UdpSocket) -> Option<u64> {
+    use std::os::fd::AsRawFd;
+    /// `SIOCGSTAMPNS` from linux/sockios.h (0x8907; 64-bit `time_t` on x86-64 and aarch64).
+    const SIOCGSTAMPNS: libc::c_ulong = 0x8907;
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: the ioctl writes one timespec into the valid, exclusively borrowed `ts`; the fd
+    // is the live socket borrowed from `udp`.
+    let rc = unsafe { libc::ioctl(udp.as_raw_fd(), SIOCGSTAMPNS as _, &mut ts) };
+    (rc == 0 && ts.tv_sec > 0).then(|| (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64)
 }
 
 /// Bins of the robot-side round-trip histogram (10 µs each up to 2 ms, then overflow).
@@ -206,6 +261,11 @@ impl EmulatorStats {
 }
 
 impl EmulatorStats {
+    /// A copy of the recorded commands ([`EmulatorConfig::record_commands`]).
+    pub fn received_commands(&self) -> Vec<ReceivedCommand> {
+        self.received.lock().map(|v| v.clone()).unwrap_or_default()
+    }
+
     /// Number of dropped states with `first <= id <= last`.
     pub fn dropped_between(&self, first: u64, last: u64) -> u64 {
         self.dropped_ids
@@ -273,10 +333,14 @@ impl Emulator {
             Some(g) => Some(GripperServer::bind(config.bind, g.clone()).await?),
             None => None,
         };
+        let stats = EmulatorStats::default();
+        if let Ok(mut v) = stats.received.lock() {
+            v.reserve_exact(config.record_commands);
+        }
         Ok(Self {
             listener,
             config,
-            stats: Arc::new(EmulatorStats::default()),
+            stats: Arc::new(stats),
             gripper,
         })
     }
@@ -506,9 +570,14 @@ async fn serve_connection(
     });
     let faults = FaultInjector::new(config.faults.clone());
     let rt_stats = stats.clone();
+    let record_commands = config.record_commands;
+    if record_commands > 0 {
+        // Makes the kernel timestamp every datagram from now on (the first call may say ENOENT).
+        let _ = last_receive_timestamp_ns(&udp);
+    }
     let rt = std::thread::Builder::new()
         .name("franka-emu-1khz".into())
-        .spawn(move || rt_loop(core, udp, faults, rt_rx, rt_tx, rt_stats))?;
+        .spawn(move || rt_loop(core, udp, faults, rt_rx, rt_tx, rt_stats, record_commands))?;
 
     let result: Result<(), ConnectionEnd> = loop {
         tokio::select! {
@@ -574,6 +643,20 @@ async fn serve_connection(
     result
 }
 
+/// Appends `c` to the record while it has room (reserved at bind, so this never allocates).
+fn record(stats: &EmulatorStats, capacity: usize, c: &RobotCommand, latency_ns: u64) {
+    if let Ok(mut v) = stats.received.lock()
+        && v.len() < capacity
+    {
+        v.push(ReceivedCommand {
+            message_id: c.message_id,
+            latency_ns,
+            tau_j_d: c.control.tau_j_d,
+            finished: c.control.torque_command_finished || c.motion.motion_generation_finished,
+        });
+    }
+}
+
 /// Holding area for delayed and reordered datagrams (bounded; overflow drops).
 struct DelayLine {
     slots: Vec<(u64, usize, [u8; STATE_MAX_SIZE])>,
@@ -593,6 +676,7 @@ fn rt_loop(
     requests: mpsc::Receiver<ToRt>,
     responses: tmpsc::UnboundedSender<FromRt>,
     stats: Arc<EmulatorStats>,
+    record_commands: usize,
 ) {
     let version = core.version();
     let period = Duration::from_millis(1);
@@ -608,6 +692,7 @@ fn rt_loop(
     let reset_after = faults.config().reset_after_ms;
     let mut was_in_motion = false;
     let mut sent_at = Instant::now();
+    let mut sent_at_realtime_ns = 0u64;
     let mut chosen: Option<RobotCommand> = None;
     loop {
         k += 1;
@@ -624,6 +709,16 @@ fn rt_loop(
                         if chosen.is_none() {
                             stats.commands_received.fetch_add(1, Ordering::Relaxed);
                             stats.record_rtt(sent_at.elapsed());
+                            if record_commands > 0 {
+                                let arrived =
+                                    last_receive_timestamp_ns(&udp).unwrap_or_else(realtime_ns);
+                                record(
+                                    &stats,
+                                    record_commands,
+                                    &c,
+                                    arrived.saturating_sub(sent_at_realtime_ns),
+                                );
+                            }
                         }
                         chosen = Some(c);
                     }
@@ -739,6 +834,9 @@ fn rt_loop(
             }
         };
         sent_at = Instant::now();
+        if record_commands > 0 {
+            sent_at_realtime_ns = realtime_ns();
+        }
         match verdict {
             Verdict::Send | Verdict::Duplicate => {
                 send(&tx[..n]);
