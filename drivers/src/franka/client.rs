@@ -284,7 +284,7 @@ impl Client {
             udp_port,
         }))?;
         let (_, bytes) = client.wait_message(id, "Connect response")?;
-        let response = match Response::decode(version, &bytes)?.1 {
+        let response = match decode_response(version, &bytes)?.1 {
             Response::Connect(c) => c,
             other => return Err(ClientError::Unexpected(format!("{other:?}"))),
         };
@@ -403,7 +403,7 @@ impl Client {
     pub fn execute(&mut self, request: &Request) -> Result<Response, ClientError> {
         let id = self.send_raw(request)?;
         let (_, bytes) = self.wait_message(id, "response")?;
-        let (_, r) = Response::decode(self.version, &bytes)?;
+        let (_, r) = decode_response(self.version, &bytes)?;
         Ok(r)
     }
 
@@ -626,7 +626,7 @@ impl Client {
         let request = MoveRequest::torque_control(self.version);
         let id = self.send_raw(&Request::Move(request))?;
         let (_, bytes) = self.wait_message(id, "Move response")?;
-        match Response::decode(self.version, &bytes)?.1 {
+        match decode_response(self.version, &bytes)?.1 {
             Response::Move(MoveStatus::MotionStarted) => {}
             Response::Move(s) => {
                 return Err(ClientError::Rejected {
@@ -675,7 +675,7 @@ impl Client {
         let _ = self.tcp.set_read_timeout(saved);
         let errors = error_names(self.state.reflex_reason);
         match r {
-            Ok((_, bytes)) => match Response::decode(self.version, &bytes) {
+            Ok((_, bytes)) => match decode_response(self.version, &bytes) {
                 Ok((_, Response::Move(s))) => ClientError::MotionAborted {
                     status: s.name(),
                     errors,
@@ -801,7 +801,7 @@ impl TorqueControl<'_> {
         let (_, bytes) = self
             .client
             .wait_message(self.move_id, "Move response (finish)")?;
-        match Response::decode(self.client.version, &bytes)?.1 {
+        match decode_response(self.client.version, &bytes)?.1 {
             Response::Move(MoveStatus::Success) => Ok(()),
             Response::Move(s) => Err(ClientError::MotionAborted {
                 status: s.name(),
@@ -809,6 +809,25 @@ impl TorqueControl<'_> {
             }),
             other => Err(ClientError::Unexpected(format!("{other:?}"))),
         }
+    }
+}
+
+/// Decodes a response the way libfranka accepts it: a fixed-size response may be longer than
+/// its fields (libfranka only rejects a shorter one), and the trailing bytes are ignored.
+/// franka-sim 1.1.7 pads every status-only reply to 4 bytes (`struct.pack("<B3x", ...)`).
+fn decode_response(version: Version, message: &[u8]) -> Result<(Header, Response), FciError> {
+    let strict = Response::decode(version, message);
+    let Err(FciError::WrongSize { .. }) = strict else {
+        return strict;
+    };
+    let header = Header::decode(message)?;
+    let kind = protocol::fci::CommandKind::from_id(version, header.command)?;
+    let fixed = kind.response_payload_len();
+    match message.get(Header::LEN..Header::LEN + fixed) {
+        Some(payload) if !kind.has_variable_response() => {
+            Ok((header, Response::decode_payload(version, kind, payload, 0)?))
+        }
+        _ => strict,
     }
 }
 
