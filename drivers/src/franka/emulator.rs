@@ -666,8 +666,29 @@ impl DelayLine {
     const CAPACITY: usize = 256;
 }
 
-/// How often the 1 kHz thread polls for commands within a cycle.
+/// How long the 1 kHz thread sleeps between polls where `ppoll` fails.
 const POLL_INTERVAL: Duration = Duration::from_micros(100);
+
+/// Blocks until `udp` has a datagram (or a pending error) or `timeout` has passed. `ppoll` has
+/// hrtimer precision, so this wakes once per arriving command and once at the deadline instead
+/// of every 100 µs (the emulator's CPU cost); where it fails, sleeps up to [`POLL_INTERVAL`].
+fn wait_readable(udp: &UdpSocket, timeout: Duration) {
+    use std::os::fd::AsRawFd;
+    let mut pfd = libc::pollfd {
+        fd: udp.as_raw_fd(),
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+    };
+    // SAFETY: one valid, exclusively borrowed pollfd; a valid timespec; no signal mask.
+    let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+    if rc < 0 || (rc > 0 && pfd.revents & libc::POLLIN == 0) {
+        std::thread::sleep(timeout.min(POLL_INTERVAL));
+    }
+}
 
 fn rt_loop(
     mut core: RobotCore,
@@ -697,9 +718,9 @@ fn rt_loop(
     loop {
         k += 1;
         let deadline = start + period * (k as u32).max(1);
-        // Until the deadline, poll for commands every <= 100 µs (timestamping them), keeping
-        // the one that answers the state sent last. (SO_RCVTIMEO rounds to jiffies, so a
-        // blocking receive with a sub-millisecond timeout is not an option.)
+        // Until the deadline, wait for commands (ppoll wakes on arrival, timestamping them),
+        // keeping the one that answers the state sent last. (SO_RCVTIMEO rounds to jiffies,
+        // so a blocking receive with a sub-millisecond timeout is not an option.)
         let expected = core.state().message_id;
         loop {
             // Stops on WouldBlock, or on ICMP port unreachable from a closed client socket.
@@ -731,7 +752,7 @@ fn rt_loop(
             if deadline <= now {
                 break;
             }
-            std::thread::sleep((deadline - now).min(POLL_INTERVAL));
+            wait_readable(&udp, deadline - now);
         }
         let now = Instant::now();
         if now - deadline > period / 2 {
