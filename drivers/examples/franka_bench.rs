@@ -122,6 +122,13 @@ fn our_loop(ip: IpAddr, version: VersionChoice, cycles: usize) -> Result<String,
     ))
 }
 
+fn version_arg(v: VersionChoice) -> &'static str {
+    match v {
+        VersionChoice::V5 => "5",
+        _ => "10",
+    }
+}
+
 fn venv_python(dir: &str, module: &str) -> Result<PathBuf, String> {
     let py = repo_root().join(dir).join("bin/python");
     let ok = Command::new(&py)
@@ -266,9 +273,22 @@ fn bench(ip: IpAddr, seconds: usize) {
         ("ours, v10", VersionChoice::V10),
         ("ours, v5", VersionChoice::V5),
     ] {
+        // Our client runs in a process of its own, as the Python peers do.
         let emu = emulator(ip, cycles);
-        match our_loop(ip, version, cycles) {
-            Ok(note) => rows.push(figures(name, &emu, note)),
+        let out = Command::new(std::env::current_exe().expect("own path"))
+            .args([
+                "--run-client",
+                &ip.to_string(),
+                version_arg(version),
+                &cycles_arg,
+            ])
+            .output();
+        match out {
+            Ok(o) if o.status.success() => {
+                let note = String::from_utf8_lossy(&o.stdout).trim().to_owned();
+                rows.push(figures(name, &emu, note));
+            }
+            Ok(o) => println!("{name}: failed: {}", String::from_utf8_lossy(&o.stdout)),
             Err(e) => println!("{name}: failed: {e}"),
         }
     }
@@ -360,6 +380,30 @@ fn main() {
         loop {
             std::thread::sleep(Duration::from_secs(3600));
         }
+    }
+    if let Some(i) = args.iter().position(|a| a == "--run-client") {
+        // Client mode: our client's zero-torque loop in a process of its own.
+        let ip: IpAddr = args
+            .get(i + 1)
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(IpAddr::V4(Ipv4Addr::LOCALHOST));
+        let version = if args.get(i + 2).map(String::as_str) == Some("5") {
+            VersionChoice::V5
+        } else {
+            VersionChoice::V10
+        };
+        let cycles = args
+            .get(i + 3)
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(10_000);
+        match our_loop(ip, version, cycles) {
+            Ok(note) => println!("{note}"),
+            Err(e) => {
+                println!("{e}");
+                std::process::exit(1);
+            }
+        }
+        return;
     }
     let seconds = args
         .iter()
