@@ -12,6 +12,8 @@
 //!    server process) against franka-sim 1.1.7 (MuJoCo), each serving our v10 client for
 //!    `--seconds`; utime + stime of the server process from `/proc/PID/stat` over the motion.
 //!
+//! A 2 s warm-up motion of our client, not reported, runs first.
+//!
 //! libfranka always connects to port 1337, so the whole run re-executes itself inside a private
 //! network namespace (`unshare --net`, `lo` up) when it can, else it binds 127.0.0.77. Peers
 //! whose venv is missing (`scripts/peers/franka/setup.sh`, `scripts/peers/franka-sim/setup.sh`)
@@ -268,6 +270,18 @@ fn bench(ip: IpAddr, seconds: usize) {
     );
     let mut rows = Vec::new();
     let cycles_arg = cycles.to_string();
+
+    // Warm-up, not reported: the first run of a sequence lost 3-6x more cycles than the same
+    // run later, whichever client went first.
+    {
+        let _emu = emulator(ip, 2000);
+        let warm = Command::new(std::env::current_exe().expect("own path"))
+            .args(["--run-client", &ip.to_string(), "10", "2000"])
+            .output();
+        if !warm.is_ok_and(|o| o.status.success()) {
+            println!("warm-up run failed");
+        }
+    }
 
     for (name, version) in [
         ("ours, v10", VersionChoice::V10),
