@@ -7,15 +7,15 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
-use std::net::IpAddr;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{IpAddr, TcpListener, UdpSocket};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use common::{FRANKA_SIM, PeerServer, in_private_network, repo_root, require_peer_in};
 use drivers::franka::gripper_client::Gripper;
 use drivers::franka::{Client, ClientConfig, ClientError, VersionChoice};
-use protocol::fci::{RobotMode, Version};
+use protocol::fci::{RobotMode, RobotState, STATE_MAX_SIZE, Version};
 
 /// Starts franka-sim on `ip` and waits until its arm port is bound.
 fn start_sim(ip: IpAddr, enforce_comm_constraints: bool, object_width: Option<f64>) -> PeerServer {
@@ -200,4 +200,73 @@ fn our_gripper_client_against_franka_sim() {
         assert!(!g.grasp(0.06, 0.1, 40.0, 0.005, 0.005).await.expect("grasp"));
     });
     drop(sim);
+}
+
+/// A v5 robot that answers every request after Connect the way franka-sim 1.1.7 does: the
+/// status byte padded to 4 bytes, or (for the second request) a reply with no payload at all.
+fn padding_robot() -> std::net::SocketAddr {
+    let l = TcpListener::bind("127.0.0.1:0").expect("bind");
+    let addr = l.local_addr().expect("addr");
+    std::thread::spawn(move || {
+        let Ok((mut s, peer)) = l.accept() else {
+            return;
+        };
+        let mut connect = [0u8; 16];
+        if s.read_exact(&mut connect).is_err() {
+            return;
+        }
+        let port = u16::from_le_bytes([connect[14], connect[15]]);
+        let mut reply = Vec::new();
+        for v in [0u32, 0, 15] {
+            reply.extend_from_slice(&v.to_le_bytes());
+        }
+        reply.push(0);
+        reply.extend_from_slice(&5u16.to_le_bytes());
+        let _ = s.write_all(&reply);
+        let u = UdpSocket::bind("127.0.0.1:0").expect("udp");
+        let mut buf = [0u8; STATE_MAX_SIZE];
+        let Ok(n) = RobotState::default().encode(Version::V5, &mut buf) else {
+            return;
+        };
+        let _ = u.send_to(&buf[..n], (peer.ip(), port));
+        for k in 0.. {
+            let mut header = [0u8; 12];
+            if s.read_exact(&mut header).is_err() {
+                return;
+            }
+            let size = u32::from_le_bytes([header[8], header[9], header[10], header[11]]);
+            let mut rest = vec![0u8; (size as usize).saturating_sub(12).min(4096)];
+            if s.read_exact(&mut rest).is_err() {
+                return;
+            }
+            let payload: &[u8] = if k == 0 { &[0, 0, 0, 0] } else { &[] };
+            let mut r = header[..8].to_vec();
+            r.extend_from_slice(&(12 + payload.len() as u32).to_le_bytes());
+            r.extend_from_slice(payload);
+            let _ = s.write_all(&r);
+        }
+    });
+    addr
+}
+
+/// The client change franka-sim forced, checked without franka-sim: a status reply longer than
+/// its 1-byte struct is accepted (libfranka only rejects shorter ones); a shorter one is not.
+#[test]
+fn padded_status_replies_are_accepted_like_libfranka() {
+    let addr = padding_robot();
+    let mut c = Client::connect(
+        &addr.to_string(),
+        ClientConfig {
+            version: VersionChoice::V5,
+            tcp_timeout: Duration::from_secs(2),
+            ..ClientConfig::default()
+        },
+    )
+    .expect("connects");
+    c.set_joint_impedance([3000.0, 3000.0, 3000.0, 2500.0, 2500.0, 2000.0, 2000.0])
+        .expect("a 4-byte status reply is a success");
+    match c.set_cartesian_impedance([3000.0, 3000.0, 3000.0, 300.0, 300.0, 300.0]) {
+        Err(ClientError::Protocol(e)) => println!("empty reply rejected: {e}"),
+        other => panic!("an empty reply must be a protocol error, got {other:?}"),
+    }
 }
