@@ -444,14 +444,36 @@ impl Emulator {
             }
             let config = self.config.clone();
             let stats = self.stats.clone();
-            let busy = busy.clone();
+            let mut slot = ClientSlot {
+                busy: busy.clone(),
+                held: true,
+            };
             tokio::spawn(async move {
-                if let Err(e) = serve_connection(stream, peer, &config, &stats).await {
+                if let Err(e) = serve_connection(stream, peer, &config, &stats, &mut slot).await {
                     tracing::info!("franka emulator: connection {peer} ended: {e}");
                 }
-                busy.store(false, Ordering::Release);
             });
         }
+    }
+}
+
+/// The one-client slot, held by a connection and freed once (early for a rejected Connect).
+struct ClientSlot {
+    busy: Arc<AtomicBool>,
+    held: bool,
+}
+
+impl ClientSlot {
+    fn release(&mut self) {
+        if std::mem::take(&mut self.held) {
+            self.busy.store(false, Ordering::Release);
+        }
+    }
+}
+
+impl Drop for ClientSlot {
+    fn drop(&mut self) {
+        self.release();
     }
 }
 
@@ -513,6 +535,7 @@ async fn serve_connection(
     peer: SocketAddr,
     config: &EmulatorConfig,
     stats: &Arc<EmulatorStats>,
+    slot: &mut ClientSlot,
 ) -> Result<(), ConnectionEnd> {
     let _ = stream.set_nodelay(true);
     let mut reader = MessageReader::<Header>::new(MAX_REQUEST.min(DEFAULT_MAX_MESSAGE));
@@ -537,6 +560,9 @@ async fn serve_connection(
     };
     let Some(version) = config.accept.accepts(connect.version) else {
         stats.rejected.fetch_add(1, Ordering::Relaxed);
+        // Free the slot before replying: a client that falls back to another version
+        // (franka-rs) reconnects as soon as it reads the reply.
+        slot.release();
         let reply = Response::Connect(ConnectResponse {
             status: ConnectStatus::IncompatibleLibraryVersion,
             version: config.accept.own(),
