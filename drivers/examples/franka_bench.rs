@@ -21,22 +21,20 @@
 
 use std::io::{BufRead, BufReader};
 use std::net::{IpAddr, Ipv4Addr};
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use common::{
+    FRANKA_PEERS, FRANKA_SIM, PeerServer, in_netns, repo_root, run_peer, unshare_works, venv_python,
+};
 use drivers::franka::{
     AcceptVersion, Client, ClientConfig, Emulator, EmulatorConfig, EmulatorHandle, VersionChoice,
 };
 
 const NETNS_ENV: &str = "HRC_FRANKA_BENCH_NETNS";
-
-fn repo_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map(PathBuf::from)
-        .unwrap_or_default()
-}
 
 /// Robot-side figures of one client's run.
 #[derive(Debug, Default)]
@@ -131,41 +129,6 @@ fn version_arg(v: VersionChoice) -> &'static str {
     }
 }
 
-fn venv_python(dir: &str, module: &str) -> Result<PathBuf, String> {
-    let py = repo_root().join(dir).join("bin/python");
-    let ok = Command::new(&py)
-        .args(["-c", &format!("import {module}")])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if ok {
-        Ok(py)
-    } else {
-        Err(format!("{module} not importable from {}", py.display()))
-    }
-}
-
-/// A peer script's run: (exit ok, last stdout line).
-fn run_script(py: &PathBuf, script: &str, args: &[&str]) -> Result<String, String> {
-    let out = Command::new(py)
-        .arg(repo_root().join("scripts/peers/franka").join(script))
-        .args(args)
-        .output()
-        .map_err(|e| e.to_string())?;
-    let stdout = String::from_utf8_lossy(&out.stdout).trim().to_owned();
-    let last: String = stdout.lines().last().unwrap_or_default().to_owned();
-    if out.status.success() {
-        Ok(last)
-    } else {
-        Err(format!(
-            "{script} failed: {last} {}",
-            String::from_utf8_lossy(&out.stderr)
-        ))
-    }
-}
-
 /// utime + stime of `pid` (all threads), seconds.
 fn cpu_seconds(pid: u32) -> f64 {
     let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
@@ -186,25 +149,15 @@ fn cpu_seconds(pid: u32) -> f64 {
     (ticks(11) + ticks(12)) / hz
 }
 
-/// A server process killed by its PID with SIGKILL on drop.
-struct Server(Child);
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 /// Starts `cmd` and waits for a stdout line starting with "listening".
-fn spawn_server(mut cmd: Command) -> Result<Server, String> {
+fn spawn_server(mut cmd: Command) -> Result<PeerServer, String> {
     let mut child = cmd
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
         .map_err(|e| e.to_string())?;
     let stdout = child.stdout.take().ok_or("no stdout")?;
-    let server = Server(child);
+    let server = PeerServer { child };
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         for line in BufReader::new(stdout).lines().map_while(Result::ok) {
@@ -219,8 +172,8 @@ fn spawn_server(mut cmd: Command) -> Result<Server, String> {
 }
 
 /// CPU seconds the server spent per second of our client's `cycles`-cycle zero-torque motion.
-fn server_cpu(server: &Server, ip: IpAddr, cycles: usize) -> Result<(f64, f64, f64), String> {
-    let pid = server.0.id();
+fn server_cpu(server: &PeerServer, ip: IpAddr, cycles: usize) -> Result<(f64, f64, f64), String> {
+    let pid = server.pid();
     let idle0 = cpu_seconds(pid);
     std::thread::sleep(Duration::from_secs(2));
     let idle_per_s = (cpu_seconds(pid) - idle0) / 2.0;
@@ -318,7 +271,7 @@ fn bench(ip: IpAddr, seconds: usize) {
             "panda_py_torque.py",
         ),
     ] {
-        let py = match venv_python(".venv-franka", module) {
+        let py = match venv_python(FRANKA_PEERS, module) {
             Ok(p) => p,
             Err(e) => {
                 println!("{name}: skipped: {e} (run scripts/peers/franka/setup.sh)");
@@ -326,9 +279,9 @@ fn bench(ip: IpAddr, seconds: usize) {
             }
         };
         let emu = emulator(ip, cycles);
-        match run_script(&py, script, &[&ip.to_string(), "--cycles", &cycles_arg]) {
-            Ok(_) => rows.push(figures(name, &emu, String::new())),
-            Err(e) => println!("{name}: failed: {e}"),
+        match run_peer(&py, script, &[&ip.to_string(), "--cycles", &cycles_arg]) {
+            (true, _, _) => rows.push(figures(name, &emu, String::new())),
+            (false, json, err) => println!("{name}: failed: {json} {err}"),
         }
     }
     print_latency(&rows);
@@ -345,7 +298,7 @@ fn bench(ip: IpAddr, seconds: usize) {
         Ok((cpu, wall, idle)) => println!("| our emulator | {cpu:.4} | {idle:.4} | {wall:.2} |"),
         Err(e) => println!("| our emulator | failed: {e} | | |"),
     }
-    match venv_python(".venv-franka-sim", "franka_sim") {
+    match venv_python(FRANKA_SIM, "franka_sim") {
         Ok(py) => {
             let mut sim = Command::new(py);
             sim.arg(repo_root().join("scripts/peers/franka-sim/serve.py"))
@@ -368,16 +321,6 @@ fn bench(ip: IpAddr, seconds: usize) {
     }
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     println!("\nload average at the end {}", load.trim());
-}
-
-fn unshare_works() -> bool {
-    Command::new("unshare")
-        .args(["--net", "true"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false)
 }
 
 fn main() {
@@ -430,16 +373,7 @@ fn main() {
         return;
     }
     if unshare_works() {
-        let status = Command::new("unshare")
-            .args([
-                "--net",
-                "--",
-                "sh",
-                "-c",
-                "ip link set lo up && exec \"$@\"",
-                "sh",
-            ])
-            .arg(std::env::current_exe().expect("own path"))
+        let status = in_netns(&std::env::current_exe().expect("own path"))
             .args(&args[1..])
             .env(NETNS_ENV, "1")
             .status()

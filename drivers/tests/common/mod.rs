@@ -1,5 +1,5 @@
 //! Helpers shared by the interop tests against real third-party Franka peers
-//! (`franka_interop.rs`, `franka_sim_interop.rs`): the peers' venvs, the skip convention, running
+//! (`franka_interop.rs`, `franka_sim_interop.rs`) and `examples/franka_bench.rs`: the peers' venvs, the skip convention, running
 //! a test body inside a private network namespace, and running a peer script with a timeout.
 //!
 //! libfranka, franka-rs and franka-sim always use ports 1337/1338, so each test re-runs itself
@@ -93,7 +93,8 @@ pub fn require_peer(module: &str) -> Option<PathBuf> {
     require_peer_in(FRANKA_PEERS, module)
 }
 
-fn unshare_works() -> bool {
+/// True if this process may create a network namespace (`unshare --net`).
+pub fn unshare_works() -> bool {
     Command::new("unshare")
         .args(["--net", "true"])
         .stdout(Stdio::null())
@@ -101,6 +102,21 @@ fn unshare_works() -> bool {
         .status()
         .map(|s| s.success())
         .unwrap_or(false)
+}
+
+/// `program` to run in a new private network namespace with `lo` up; add its arguments.
+pub fn in_netns(program: &Path) -> Command {
+    let mut c = Command::new("unshare");
+    c.args([
+        "--net",
+        "--",
+        "sh",
+        "-c",
+        "ip link set lo up && exec \"$@\"",
+        "sh",
+    ])
+    .arg(program);
+    c
 }
 
 /// Runs `test` in a private network namespace by re-executing this test binary there.
@@ -118,16 +134,7 @@ pub fn in_private_network(test: &str) -> Option<IpAddr> {
         return Some(IpAddr::V4(ip));
     }
     let exe = std::env::current_exe().expect("test binary path");
-    let out = Command::new("unshare")
-        .args([
-            "--net",
-            "--",
-            "sh",
-            "-c",
-            "ip link set lo up && exec \"$@\"",
-            "sh",
-        ])
-        .arg(exe)
+    let out = in_netns(&exe)
         .args(["--exact", test, "--nocapture", "--test-threads=1"])
         .env(NETNS_ENV, "1")
         .output()
