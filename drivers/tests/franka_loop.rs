@@ -23,6 +23,22 @@ fn emulator(accept: AcceptVersion, faults: FaultConfig) -> EmulatorHandle {
     .expect("emulator starts")
 }
 
+/// Puts the calling thread, and the threads it creates afterwards (they inherit the policy),
+/// under SCHED_FIFO as a deployment on the robot PC would: a 10 s loop at 1 kHz on a loaded
+/// 2-core machine otherwise meets 20-cycle scheduling gaps (communication reflex). Prints
+/// when the OS refuses (not root, no RT limits); the loop then runs without it.
+fn realtime_threads() {
+    let param = libc::sched_param { sched_priority: 40 };
+    // SAFETY: plain syscall on the calling thread with a valid parameter block.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc != 0 {
+        eprintln!(
+            "note: SCHED_FIFO refused ({}); the 10 s loops run at normal priority",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
 fn config(version: VersionChoice) -> ClientConfig {
     ClientConfig {
         version,
@@ -48,6 +64,7 @@ fn run_cycles(client: &mut Client, cycles: usize, tau0: f64) -> Result<f64, Clie
 }
 
 fn clean_loop(version: VersionChoice, expected: Version) {
+    realtime_threads();
     let emu = emulator(AcceptVersion::Any, FaultConfig::default());
     let mut c = Client::connect(&emu.addr.to_string(), config(version)).expect("connects");
     assert_eq!(c.version(), expected);
@@ -62,14 +79,16 @@ fn clean_loop(version: VersionChoice, expected: Version) {
         .expect("setter");
     c.set_cartesian_impedance([3000.0, 3000.0, 3000.0, 300.0, 300.0, 300.0])
         .expect("setter");
-    // 2000 cycles commanding 0.5 Nm on joint 1: the rate limit and the filter shape the step,
-    // the robot echoes it in tau_J_d.
+    // 10 s at 1 kHz of zero torque (the arm rests under the robot's own compensation), then
+    // 2 s commanding 0.5 Nm on joint 1: the rate limit and the filter shape the step, the
+    // robot echoes it in tau_J_d.
+    run_cycles(&mut c, LOOP_CYCLES, 0.0).expect("10 s clean motion");
     let last = run_cycles(&mut c, 2000, 0.5).expect("clean motion");
     assert!((last - 0.5).abs() < 1e-3, "tau_J_d echo {last}");
     let st = c.stats().clone();
     assert_eq!(st.states_lost, 0, "{st:?}");
     assert_eq!(st.states_out_of_order, 0);
-    assert!(st.commands_sent >= 2000);
+    assert!(st.commands_sent >= LOOP_CYCLES as u64 + 2000);
     let s = c.read_once().expect("state after finish");
     assert_eq!(s.robot_mode, RobotMode::Idle);
     assert_eq!(s.tau_j_d, [0.0; 7]);
@@ -79,7 +98,7 @@ fn clean_loop(version: VersionChoice, expected: Version) {
         stats
             .motions_finished
             .load(std::sync::atomic::Ordering::Relaxed),
-        1
+        2
     );
     eprintln!(
         "{expected:?}: robot-side round trip p50 {} us, p99 {} us; client recv->send p50 {} us, p99 {} us, max {} us; late {}; emulator missed {}",
@@ -95,18 +114,32 @@ fn clean_loop(version: VersionChoice, expected: Version) {
     );
 }
 
+/// Cycles of the long loops: 10 s at 1 kHz (issue 3, interop e).
+const LOOP_CYCLES: usize = 10_000;
+
 #[test]
-fn v5_torque_loop_2000_cycles() {
+fn v5_torque_loop_10_s() {
     clean_loop(VersionChoice::V5, Version::V5);
 }
 
 #[test]
-fn v10_torque_loop_2000_cycles() {
+fn v10_torque_loop_10_s() {
     clean_loop(VersionChoice::V10, Version::V10);
 }
 
 #[test]
-fn dropped_states_are_counted_the_same_on_both_sides() {
+fn dropped_states_are_counted_the_same_on_both_sides_v5() {
+    lossy_loop(VersionChoice::V5);
+}
+
+#[test]
+fn dropped_states_are_counted_the_same_on_both_sides_v10() {
+    lossy_loop(VersionChoice::V10);
+}
+
+/// 10 s at 1 kHz with 5 % of the robot's states dropped by the emulator's fault injection.
+fn lossy_loop(version: VersionChoice) {
+    realtime_threads();
     let emu = emulator(
         AcceptVersion::Any,
         FaultConfig {
@@ -115,8 +148,8 @@ fn dropped_states_are_counted_the_same_on_both_sides() {
             ..FaultConfig::default()
         },
     );
-    let mut c = Client::connect(&emu.addr.to_string(), config(VersionChoice::V10)).unwrap();
-    run_cycles(&mut c, 2000, 0.0).expect("5 % loss does not abort");
+    let mut c = Client::connect(&emu.addr.to_string(), config(version)).unwrap();
+    run_cycles(&mut c, LOOP_CYCLES, 0.0).expect("5 % loss does not abort");
     let st = c.stats().clone();
     let dropped = emu.stats.dropped_between(st.first_id, st.last_id);
     let missed = emu
@@ -124,10 +157,10 @@ fn dropped_states_are_counted_the_same_on_both_sides() {
         .commands_missed
         .load(std::sync::atomic::Ordering::Relaxed);
     eprintln!(
-        "dropped by emulator {dropped}, lost by client {}, commands missed by robot {missed}, late {}",
+        "{version:?}: dropped by emulator {dropped}, lost by client {}, commands missed by robot {missed}, late {}",
         st.states_lost, st.commands_late
     );
-    assert!(dropped > 50, "the fault was injected: {dropped}");
+    assert!(dropped > 250, "the fault was injected: {dropped}");
     assert_eq!(st.states_lost, dropped);
     // Every dropped state is a cycle without a command on the robot's side.
     assert!(missed >= dropped);
