@@ -8,6 +8,7 @@ use std::fmt;
 use std::net::{IpAddr, SocketAddr};
 use std::path::{Path, PathBuf};
 
+use controllers::handover::HandoverParams;
 use controllers::transport::TransportParams;
 use serde::{Deserialize, Serialize};
 
@@ -51,7 +52,7 @@ pub struct Config {
 pub enum RobotConfig {
     /// Rethink Sawyer through the project's UDP interface (paper B).
     Sawyer(SawyerConfig),
-    /// Franka Panda over FCI (paper A; not yet driven by `bridge run`).
+    /// Franka Panda over FCI (paper A's handover).
     Franka(FrankaConfig),
 }
 
@@ -75,12 +76,85 @@ pub struct SawyerConfig {
     pub enable_on_start: bool,
 }
 
-/// `[robot.franka]` (reserved: the handover path is not wired into `bridge run` yet).
+/// Which FCI research-interface version `bridge run` speaks to the Franka.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "VersionSetting", into = "VersionSetting")]
+pub enum FrankaVersion {
+    /// v5 (Panda, robot system ≥ 4.2.1).
+    V5,
+    /// v10 (FR3, robot system ≥ 5.9.0).
+    V10,
+    /// Try v10, fall back to the robot's version.
+    Auto,
+}
+
+/// The TOML spelling of [`FrankaVersion`]: `5`, `10` or `"auto"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum VersionSetting {
+    /// `5` or `10`.
+    Number(i64),
+    /// `"auto"` (or `"5"`, `"10"`).
+    Name(String),
+}
+
+impl TryFrom<VersionSetting> for FrankaVersion {
+    type Error = String;
+    fn try_from(v: VersionSetting) -> Result<Self, String> {
+        match v {
+            VersionSetting::Number(5) => Ok(Self::V5),
+            VersionSetting::Number(10) => Ok(Self::V10),
+            VersionSetting::Name(s) if s == "5" => Ok(Self::V5),
+            VersionSetting::Name(s) if s == "10" => Ok(Self::V10),
+            VersionSetting::Name(s) if s == "auto" => Ok(Self::Auto),
+            other => Err(format!("version must be 5, 10 or \"auto\", got {other:?}")),
+        }
+    }
+}
+
+impl From<FrankaVersion> for VersionSetting {
+    fn from(v: FrankaVersion) -> Self {
+        match v {
+            FrankaVersion::V5 => Self::Number(5),
+            FrankaVersion::V10 => Self::Number(10),
+            FrankaVersion::Auto => Self::Name("auto".into()),
+        }
+    }
+}
+
+impl From<FrankaVersion> for drivers::franka::VersionChoice {
+    fn from(v: FrankaVersion) -> Self {
+        match v {
+            FrankaVersion::V5 => Self::V5,
+            FrankaVersion::V10 => Self::V10,
+            FrankaVersion::Auto => Self::Auto,
+        }
+    }
+}
+
+/// `[robot.franka]`: the Panda over FCI, torque control at the robot's 1 kHz.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FrankaConfig {
-    /// The robot's address.
-    pub address: IpAddr,
+    /// The robot's address: `ip`, `host` or `ip:port` (FCI TCP port, default 1337).
+    pub address: String,
+    /// Research-interface version: `5`, `10` or `"auto"`.
+    #[serde(default = "franka_auto")]
+    pub version: FrankaVersion,
+    /// Drive the Franka Hand for the grasp and release (paper A §IV).
+    #[serde(default = "yes")]
+    pub gripper: bool,
+    /// The Hand's address (`ip:port`); default the robot's host on port 1338.
+    pub gripper_address: Option<String>,
+    /// Limit the torque rate to 1000 Nm/s against `tau_J_d` (libfranka's default; keep on).
+    #[serde(default = "yes")]
+    pub rate_limit: bool,
+    /// libfranka's low-pass cutoff on the commanded torque (Hz); ≥ 1000 disables it.
+    #[serde(default = "default_cutoff")]
+    pub cutoff_frequency_hz: f64,
+    /// UDP state timeout (ms): no robot state for this long ends the run.
+    #[serde(default = "default_udp_timeout")]
+    pub udp_timeout_ms: f64,
 }
 
 /// `[sensors]`.
@@ -89,6 +163,52 @@ pub struct FrankaConfig {
 pub struct SensorsConfig {
     /// The wrist force/torque sensor.
     pub netft: Option<NetFtConfig>,
+    /// The operator's Xsens MTw Awinda station (paper A).
+    pub mtw: Option<MtwConfig>,
+}
+
+/// Awinda master: station (AW-A2) or USB dongle (AW-DNG2); both speak the same Xbus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MtwMode {
+    /// Awinda station.
+    Station,
+    /// Awinda USB dongle.
+    Dongle,
+}
+
+/// `[sensors.mtw]`: the operator's hand orientation from an Awinda station (paper A eq. 18).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MtwConfig {
+    /// Serial port of the station (or an emulator's pty link).
+    pub port: String,
+    /// Baud rate.
+    #[serde(default = "default_mtw_baud")]
+    pub baud: u32,
+    /// Station or dongle.
+    #[serde(default = "station")]
+    pub mode: MtwMode,
+    /// Radio channel 11–25.
+    #[serde(default = "default_mtw_channel")]
+    pub channel: u8,
+    /// MTws to wait for (1–32).
+    #[serde(default = "one")]
+    pub mtws: usize,
+    /// Update rate (Hz); omitted: the highest the MTw count allows.
+    pub rate_hz: Option<u16>,
+    /// Device id of the MTw on the hand (e.g. `0x00B41000`); omitted: the first that reports.
+    pub hand_device_id: Option<u32>,
+    /// Seconds to wait for the MTws to join.
+    #[serde(default = "default_join_timeout")]
+    pub join_timeout_s: f64,
+    /// Paper A eq. (18) calibration: live samples of the hand MTw, taken while the operator
+    /// holds the calibration pose, before the current orientation becomes the reference.
+    #[serde(default = "default_calibration_samples")]
+    pub calibration_samples: u32,
+    /// Fuse the magnetometer in VQF (heading from magnetic north).
+    #[serde(default = "yes")]
+    pub use_magnetometer: bool,
 }
 
 /// How the Net F/T is read.
@@ -130,6 +250,9 @@ pub enum ControllerConfig {
     /// Paper B's cooperative transport; every [`TransportParams`] field may be overridden,
     /// the rest keep paper B §8.2 (experiment 1).
     Transport(TransportParams),
+    /// Paper A's handover (DNN-AISM); every [`HandoverParams`] field may be overridden, the rest
+    /// keep the paper's §VI values.
+    Handover(HandoverParams),
 }
 
 /// `[realtime]`.
@@ -177,6 +300,50 @@ pub struct SafetyConfig {
     pub position_upper_rad: [f64; 7],
     /// Joint velocity limits (rad/s); default the Sawyer URDF's.
     pub velocity_limit_rad_s: [f64; 7],
+    /// Hand-orientation (MTw) age beyond which the handover HOLDS its reference (ms).
+    pub imu_max_age_ms: f64,
+    /// Hand-orientation age beyond which the hold becomes a safe stop (ms).
+    pub imu_stop_age_ms: f64,
+    /// Limits and safe stop of the Franka (used with `[robot.franka]`).
+    pub franka: FrankaSafetyConfig,
+}
+
+/// `[safety.franka]`: Panda limits (Franka "Limits for Panda") and the joint-damping safe stop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FrankaSafetyConfig {
+    /// Lower joint limits (rad).
+    pub position_lower_rad: [f64; 7],
+    /// Upper joint limits (rad).
+    pub position_upper_rad: [f64; 7],
+    /// Joint velocity limits (rad/s), scaled by `safety.velocity_limit_scale`.
+    pub velocity_limit_rad_s: [f64; 7],
+    /// Largest commanded |torque| per joint (N·m), gravity excluded.
+    pub torque_limit_nm: [f64; 7],
+    /// Torque-rate limit the sent torque is held to (N·m/s; the robot's is 1000).
+    pub torque_rate_limit_nm_s: f64,
+    /// Safe stop: joint damping `τ = −K_d q̇` (N·m·s/rad per joint).
+    pub damping_nm_s_rad: [f64; 7],
+    /// The damping ends (motion finished, robot idles) once every |q̇| is below this (rad/s)...
+    pub stop_velocity_rad_s: f64,
+    /// ... or after this long (s).
+    pub stop_timeout_s: f64,
+}
+
+impl Default for FrankaSafetyConfig {
+    fn default() -> Self {
+        use drivers::franka::physics as p;
+        Self {
+            position_lower_rad: p::Q_MIN,
+            position_upper_rad: p::Q_MAX,
+            velocity_limit_rad_s: p::DQ_MAX,
+            torque_limit_nm: p::TAU_MAX,
+            torque_rate_limit_nm_s: p::DTAU_MAX,
+            damping_nm_s_rad: [10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 1.0],
+            stop_velocity_rad_s: 0.02,
+            stop_timeout_s: 2.0,
+        }
+    }
 }
 
 impl Default for SafetyConfig {
@@ -190,6 +357,9 @@ impl Default for SafetyConfig {
             position_lower_rad: protocol::sawyer::POSITION_LOWER_RAD,
             position_upper_rad: protocol::sawyer::POSITION_UPPER_RAD,
             velocity_limit_rad_s: protocol::sawyer::VELOCITY_LIMIT_RAD_S,
+            imu_max_age_ms: 100.0,
+            imu_stop_age_ms: 1000.0,
+            franka: FrankaSafetyConfig::default(),
         }
     }
 }
@@ -246,6 +416,33 @@ fn default_command_timeout() -> f64 {
 }
 fn yes() -> bool {
     true
+}
+fn one() -> usize {
+    1
+}
+fn franka_auto() -> FrankaVersion {
+    FrankaVersion::Auto
+}
+fn default_cutoff() -> f64 {
+    drivers::franka::rate_limit::DEFAULT_CUTOFF_FREQUENCY
+}
+fn default_udp_timeout() -> f64 {
+    100.0
+}
+fn default_mtw_baud() -> u32 {
+    921_600
+}
+fn station() -> MtwMode {
+    MtwMode::Station
+}
+fn default_mtw_channel() -> u8 {
+    19
+}
+fn default_join_timeout() -> f64 {
+    10.0
+}
+fn default_calibration_samples() -> u32 {
+    100
 }
 fn rdt_port() -> u16 {
     protocol::netft::RDT_PORT
@@ -386,15 +583,17 @@ pub fn validate(c: &Config) -> Result<(), Invalid> {
                 ));
             }
         }
-        RobotConfig::Franka(_) => {
-            return Err(bad(
-                "robot.franka",
-                "the Franka/handover path is not supported by `bridge run` yet; use [robot.sawyer]"
-                    .into(),
-            ));
+        RobotConfig::Franka(f) => {
+            validate_franka(c, f)?;
+            return validate_common(c);
         }
     }
-    let ControllerConfig::Transport(p) = &c.controller;
+    let ControllerConfig::Transport(p) = &c.controller else {
+        return Err(bad(
+            "controller.handover",
+            "the handover controller is not supported on [robot.sawyer]; use [robot.franka]".into(),
+        ));
+    };
     if c.sensors.netft.is_none() {
         return Err(bad(
             "sensors.netft",
@@ -435,6 +634,156 @@ pub fn validate(c: &Config) -> Result<(), Invalid> {
         ));
     }
 
+    validate_common(c)
+}
+
+fn finite_positive_joints(field: &str, v: &[f64; 7]) -> Result<(), Invalid> {
+    match v.iter().position(|x| !(x.is_finite() && *x > 0.0)) {
+        Some(j) => Err(bad(
+            field,
+            format!("joint {j}: must be a positive number, got {}", v[j]),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Checks of `[robot.franka]`, `[sensors.mtw]`, `[controller.handover]` and `[safety.franka]`.
+fn validate_franka(c: &Config, f: &FrankaConfig) -> Result<(), Invalid> {
+    if f.address.trim().is_empty() {
+        return Err(bad("robot.franka.address", "must not be empty".into()));
+    }
+    if !(f.cutoff_frequency_hz.is_finite() && f.cutoff_frequency_hz > 0.0) {
+        return Err(bad(
+            "robot.franka.cutoff_frequency_hz",
+            format!(
+                "must be a positive number (≥ 1000 disables the filter), got {}",
+                f.cutoff_frequency_hz
+            ),
+        ));
+    }
+    if !(f.udp_timeout_ms.is_finite() && (2.0..=1000.0).contains(&f.udp_timeout_ms)) {
+        return Err(bad(
+            "robot.franka.udp_timeout_ms",
+            format!("must be 2..=1000 ms, got {}", f.udp_timeout_ms),
+        ));
+    }
+    let ControllerConfig::Handover(h) = &c.controller else {
+        return Err(bad(
+            "robot.franka",
+            "the transport controller is not supported on the Franka; use [controller.handover] \
+             with [sensors.mtw]"
+                .into(),
+        ));
+    };
+    let Some(m) = &c.sensors.mtw else {
+        return Err(bad(
+            "sensors.mtw",
+            "the handover controller needs the operator's MTw (Awinda station)".into(),
+        ));
+    };
+    if m.port.trim().is_empty() {
+        return Err(bad("sensors.mtw.port", "must not be empty".into()));
+    }
+    if m.baud == 0 {
+        return Err(bad("sensors.mtw.baud", "must be positive".into()));
+    }
+    if !(11..=25).contains(&m.channel) {
+        return Err(bad(
+            "sensors.mtw.channel",
+            format!("the Awinda radio channel must be 11..=25, got {}", m.channel),
+        ));
+    }
+    let Some(max_rate) = drivers::xsens::driver::max_update_rate(m.mtws) else {
+        return Err(bad(
+            "sensors.mtw.mtws",
+            format!("must be 1..=32 MTws, got {}", m.mtws),
+        ));
+    };
+    if let Some(r) = m.rate_hz
+        && !(1..=max_rate).contains(&r)
+    {
+        return Err(bad(
+            "sensors.mtw.rate_hz",
+            format!(
+                "{} MTw(s) allow at most {max_rate} Hz, got {r}",
+                m.mtws
+            ),
+        ));
+    }
+    positive("sensors.mtw.join_timeout_s", m.join_timeout_s)?;
+    if m.calibration_samples == 0 {
+        return Err(bad(
+            "sensors.mtw.calibration_samples",
+            "must be at least 1 (paper A eq. 18 needs a calibration pose)".into(),
+        ));
+    }
+    for (name, v) in [
+        ("nu", h.nu),
+        ("pinv_damping", h.pinv_damping),
+        ("max_reference_step", h.max_reference_step),
+        ("position_tolerance", h.position_tolerance),
+        ("orientation_tolerance", h.orientation_tolerance),
+        ("reach_dwell", h.reach_dwell),
+        ("joint_tolerance", h.joint_tolerance),
+        ("place_dwell", h.place_dwell),
+        ("gripper_timeout", h.gripper_timeout),
+        ("imu_max_age", h.imu_max_age),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(bad(
+                &format!("controller.handover.{name}"),
+                format!("must be a finite non-negative number, got {v}"),
+            ));
+        }
+    }
+    if h.hand_position.iter().chain(h.q_place.iter()).any(|x| !x.is_finite())
+        || h.r_calib.iter().flatten().any(|x| !x.is_finite())
+    {
+        return Err(bad(
+            "controller.handover",
+            "hand_position, q_place and r_calib must be finite".into(),
+        ));
+    }
+    let s = &c.safety;
+    positive("safety.imu_max_age_ms", s.imu_max_age_ms)?;
+    if !(s.imu_stop_age_ms.is_finite() && s.imu_stop_age_ms > s.imu_max_age_ms) {
+        return Err(bad(
+            "safety.imu_stop_age_ms",
+            format!(
+                "must exceed safety.imu_max_age_ms ({} ms: hold first, then stop), got {}",
+                s.imu_max_age_ms, s.imu_stop_age_ms
+            ),
+        ));
+    }
+    let fs = &s.franka;
+    finite_positive_joints("safety.franka.velocity_limit_rad_s", &fs.velocity_limit_rad_s)?;
+    finite_positive_joints("safety.franka.torque_limit_nm", &fs.torque_limit_nm)?;
+    finite_positive_joints("safety.franka.damping_nm_s_rad", &fs.damping_nm_s_rad)?;
+    for j in 0..7 {
+        let (lo, hi) = (fs.position_lower_rad[j], fs.position_upper_rad[j]);
+        if !(lo.is_finite() && hi.is_finite() && lo + 2.0 * s.position_margin_rad < hi) {
+            return Err(bad(
+                "safety.franka.position_lower_rad",
+                format!("joint {j}: lower {lo} + 2 × margin must stay below upper {hi}"),
+            ));
+        }
+    }
+    if !(fs.torque_rate_limit_nm_s > 0.0 && fs.torque_rate_limit_nm_s <= 1000.0) {
+        return Err(bad(
+            "safety.franka.torque_rate_limit_nm_s",
+            format!(
+                "must be in (0, 1000] N·m/s (the robot's limit), got {}",
+                fs.torque_rate_limit_nm_s
+            ),
+        ));
+    }
+    positive("safety.franka.stop_velocity_rad_s", fs.stop_velocity_rad_s)?;
+    positive("safety.franka.stop_timeout_s", fs.stop_timeout_s)?;
+    Ok(())
+}
+
+/// Real-time, safety and capture checks shared by every robot.
+fn validate_common(c: &Config) -> Result<(), Invalid> {
     let rt = &c.realtime;
     if !(rt.period_ms.is_finite() && (1.0..=1000.0).contains(&rt.period_ms)) {
         return Err(bad(
@@ -522,10 +871,29 @@ impl Config {
         }
     }
 
-    /// The transport parameters.
+    /// The transport parameters (paper B defaults when the controller is not the transport).
     pub fn transport(&self) -> &TransportParams {
-        let ControllerConfig::Transport(p) = &self.controller;
-        p
+        static DEFAULT: std::sync::OnceLock<TransportParams> = std::sync::OnceLock::new();
+        match &self.controller {
+            ControllerConfig::Transport(p) => p,
+            ControllerConfig::Handover(_) => DEFAULT.get_or_init(TransportParams::default),
+        }
+    }
+
+    /// The Franka settings, if the robot is a Franka.
+    pub fn franka(&self) -> Option<&FrankaConfig> {
+        match &self.robot {
+            RobotConfig::Franka(f) => Some(f),
+            RobotConfig::Sawyer(_) => None,
+        }
+    }
+
+    /// The handover parameters, if the controller is the handover.
+    pub fn handover(&self) -> Option<&HandoverParams> {
+        match &self.controller {
+            ControllerConfig::Handover(p) => Some(p),
+            ControllerConfig::Transport(_) => None,
+        }
     }
 
     /// The RT thread set-up.
