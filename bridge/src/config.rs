@@ -690,7 +690,10 @@ fn validate_franka(c: &Config, f: &FrankaConfig) -> Result<(), Invalid> {
     if !(11..=25).contains(&m.channel) {
         return Err(bad(
             "sensors.mtw.channel",
-            format!("the Awinda radio channel must be 11..=25, got {}", m.channel),
+            format!(
+                "the Awinda radio channel must be 11..=25, got {}",
+                m.channel
+            ),
         ));
     }
     let Some(max_rate) = drivers::xsens::driver::max_update_rate(m.mtws) else {
@@ -704,10 +707,7 @@ fn validate_franka(c: &Config, f: &FrankaConfig) -> Result<(), Invalid> {
     {
         return Err(bad(
             "sensors.mtw.rate_hz",
-            format!(
-                "{} MTw(s) allow at most {max_rate} Hz, got {r}",
-                m.mtws
-            ),
+            format!("{} MTw(s) allow at most {max_rate} Hz, got {r}", m.mtws),
         ));
     }
     positive("sensors.mtw.join_timeout_s", m.join_timeout_s)?;
@@ -736,7 +736,10 @@ fn validate_franka(c: &Config, f: &FrankaConfig) -> Result<(), Invalid> {
             ));
         }
     }
-    if h.hand_position.iter().chain(h.q_place.iter()).any(|x| !x.is_finite())
+    if h.hand_position
+        .iter()
+        .chain(h.q_place.iter())
+        .any(|x| !x.is_finite())
         || h.r_calib.iter().flatten().any(|x| !x.is_finite())
     {
         return Err(bad(
@@ -756,7 +759,10 @@ fn validate_franka(c: &Config, f: &FrankaConfig) -> Result<(), Invalid> {
         ));
     }
     let fs = &s.franka;
-    finite_positive_joints("safety.franka.velocity_limit_rad_s", &fs.velocity_limit_rad_s)?;
+    finite_positive_joints(
+        "safety.franka.velocity_limit_rad_s",
+        &fs.velocity_limit_rad_s,
+    )?;
     finite_positive_joints("safety.franka.torque_limit_nm", &fs.torque_limit_nm)?;
     finite_positive_joints("safety.franka.damping_nm_s_rad", &fs.damping_nm_s_rad)?;
     for j in 0..7 {

@@ -8,6 +8,11 @@
 //! Safe stop (Sawyer): the commanded velocity ramps linearly from the last command sent to zero
 //! within `ramp_down_s` (≤ 0.2 s), then commanding stops, so the robot's command timeout makes it
 //! hold position. The supervisor latches: only a new `bridge run` (an operator action) restarts.
+//!
+//! [`FrankaSupervisor`] does the same for the torque-controlled Panda (paper A's handover): the
+//! robot's own state stream clocks it; its safe stop is joint damping `τ = −K_d q̇` (held to
+//! the torque-rate limit) until the joints rest or a timeout, then the motion is finished so the
+//! robot idles. A stale hand orientation first only HOLDS the handover (see the run path).
 
 use serde::{Deserialize, Serialize};
 
@@ -21,6 +26,8 @@ pub enum Input {
     ForceTorque,
     /// The robot's joint state.
     RobotState,
+    /// The operator's hand orientation (MTw).
+    HandOrientation,
 }
 
 /// The signals checked for NaN/Inf.
@@ -34,6 +41,8 @@ pub enum Signal {
     Wrench,
     /// The controller's velocity command.
     Command,
+    /// The controller's torque command (Franka).
+    Torque,
 }
 
 /// Why a safe stop was triggered.
@@ -92,6 +101,19 @@ pub enum StopReason {
         /// The command (rad/s).
         value: f64,
     },
+    /// The Franka left the torque-control motion (reflex, user stop, error recovery): the
+    /// robot has stopped by itself; `code` is its `robot_mode` wire value.
+    RobotReflex {
+        /// `robot_mode` code (4 = reflex, 5 = user stopped).
+        code: u8,
+    },
+    /// A commanded joint torque beyond the allowed limit.
+    CommandTorque {
+        /// Joint index.
+        joint: usize,
+        /// The command (N·m).
+        value: f64,
+    },
 }
 
 impl StopReason {
@@ -109,6 +131,8 @@ impl StopReason {
             Self::JointPosition { .. } => "joint_limit",
             Self::JointVelocity { .. } => "joint_velocity_limit",
             Self::CommandVelocity { .. } => "command_velocity_limit",
+            Self::RobotReflex { .. } => "reflex",
+            Self::CommandTorque { .. } => "command_torque_limit",
         }
     }
 
@@ -162,6 +186,18 @@ impl std::fmt::Display for StopReason {
                 write!(
                     f,
                     "command of joint {joint} is {value:.4} rad/s, beyond the limit"
+                )
+            }
+            Self::RobotReflex { code } => {
+                write!(
+                    f,
+                    "the robot left the motion (robot_mode {code}: reflex or user stop)"
+                )
+            }
+            Self::CommandTorque { joint, value } => {
+                write!(
+                    f,
+                    "torque of joint {joint} is {value:.3} N·m, beyond the limit"
                 )
             }
         }
@@ -446,6 +482,289 @@ impl Supervisor {
             }
         };
         Decision { command, triggered }
+    }
+}
+
+/// Limits of the Franka supervisor, in SI units and nanoseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FrankaLimits {
+    /// Largest accepted `message_id` step between consecutive robot states (1 = none lost).
+    pub robot_max_gap: u64,
+    /// Hand-orientation age beyond which the handover holds its reference (ns).
+    pub imu_hold_ns: u64,
+    /// Hand-orientation age beyond which the run safe-stops (ns).
+    pub imu_stop_ns: u64,
+    /// Lowest allowed joint positions (limits plus margin), rad.
+    pub position_min: [f64; JOINTS],
+    /// Highest allowed joint positions (limits minus margin), rad.
+    pub position_max: [f64; JOINTS],
+    /// Largest allowed measured |q̇|, rad/s.
+    pub velocity_max: [f64; JOINTS],
+    /// Largest allowed commanded |τ|, N·m.
+    pub torque_max: [f64; JOINTS],
+    /// Rate limit of the sent torque, N·m per 1 ms robot cycle.
+    pub torque_step_max: f64,
+    /// Damping gains of the safe stop, N·m·s/rad.
+    pub damping: [f64; JOINTS],
+    /// The damping ends below this |q̇| on every joint, rad/s...
+    pub stop_velocity: f64,
+    /// ... or after this long (ns).
+    pub stop_timeout_ns: u64,
+}
+
+impl FrankaLimits {
+    /// From the `[safety]` configuration (the Franka runs at 1 kHz).
+    pub fn from_config(c: &crate::config::SafetyConfig) -> Self {
+        let f = &c.franka;
+        let m = c.position_margin_rad;
+        Self {
+            robot_max_gap: c.robot_state_max_age_cycles.max(1.0) as u64,
+            imu_hold_ns: (c.imu_max_age_ms * 1e6) as u64,
+            imu_stop_ns: (c.imu_stop_age_ms * 1e6) as u64,
+            position_min: core::array::from_fn(|j| f.position_lower_rad[j] + m),
+            position_max: core::array::from_fn(|j| f.position_upper_rad[j] - m),
+            velocity_max: core::array::from_fn(|j| {
+                f.velocity_limit_rad_s[j] * c.velocity_limit_scale
+            }),
+            torque_max: f.torque_limit_nm,
+            torque_step_max: f.torque_rate_limit_nm_s * 1e-3,
+            damping: f.damping_nm_s_rad,
+            stop_velocity: f.stop_velocity_rad_s,
+            stop_timeout_ns: (f.stop_timeout_s * 1e9) as u64,
+        }
+    }
+}
+
+/// What the Franka supervisor looks at before the controller runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrankaInputs {
+    /// The operator asked to stop.
+    pub operator_stop: bool,
+    /// The run's planned end was reached.
+    pub end_of_run: bool,
+    /// The robot reports errors (`errors` not empty).
+    pub robot_error: bool,
+    /// `message_id` step since the previous state (1: none lost).
+    pub state_gap: u64,
+    /// Age of the hand orientation (`None`: never arrived).
+    pub imu_age_ns: Option<u64>,
+    /// Joint positions (rad).
+    pub q: [f64; JOINTS],
+    /// Joint velocities (rad/s).
+    pub dq: [f64; JOINTS],
+}
+
+/// The Franka supervisor's state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum FrankaMode {
+    /// Controller torques pass through (rate-limited).
+    Running,
+    /// Safe stop: joint damping `τ = −K_d q̇` since `since_ns`.
+    Damping {
+        /// When the stop was triggered.
+        since_ns: u64,
+        /// Why.
+        reason: StopReason,
+    },
+    /// The motion is finished (the robot idles). Latched.
+    Finished {
+        /// Why.
+        reason: StopReason,
+    },
+}
+
+/// What to send this cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrankaDecision {
+    /// Torque to send (N·m, gravity excluded).
+    pub tau: [f64; JOINTS],
+    /// Send it with the motion-finished flag: the motion ends and the robot idles.
+    pub finish: bool,
+    /// A stop triggered in this very cycle.
+    pub triggered: Option<StopReason>,
+}
+
+/// The Franka supervisor: checks every robot state, passes the controller's torques (held to
+/// the torque-rate limit) or, after any stop, damps the joints to rest and finishes the motion.
+/// No allocation, no I/O; latched like [`Supervisor`].
+#[derive(Debug, Clone)]
+pub struct FrankaSupervisor {
+    limits: FrankaLimits,
+    mode: FrankaMode,
+    last_sent: [f64; JOINTS],
+}
+
+impl FrankaSupervisor {
+    /// A supervisor in [`FrankaMode::Running`].
+    pub fn new(limits: FrankaLimits) -> Self {
+        Self {
+            limits,
+            mode: FrankaMode::Running,
+            last_sent: [0.0; JOINTS],
+        }
+    }
+
+    /// The current mode.
+    pub fn mode(&self) -> FrankaMode {
+        self.mode
+    }
+
+    /// True while controller torques pass through.
+    pub fn is_running(&self) -> bool {
+        matches!(self.mode, FrankaMode::Running)
+    }
+
+    /// True once the finish flag was sent.
+    pub fn is_finished(&self) -> bool {
+        matches!(self.mode, FrankaMode::Finished { .. })
+    }
+
+    /// The limits.
+    pub fn limits(&self) -> &FrankaLimits {
+        &self.limits
+    }
+
+    /// Whether a hand orientation of this age must be held rather than followed (issue 7).
+    pub fn imu_hold(&self, imu_age_ns: Option<u64>) -> bool {
+        imu_age_ns.is_none_or(|a| a > self.limits.imu_hold_ns)
+    }
+
+    /// Checks the inputs; the first violated condition, if any.
+    pub fn check_inputs(&self, i: &FrankaInputs) -> Option<StopReason> {
+        if i.operator_stop {
+            return Some(StopReason::OperatorStop);
+        }
+        if i.end_of_run {
+            return Some(StopReason::EndOfRun);
+        }
+        if i.robot_error {
+            return Some(StopReason::RobotError);
+        }
+        if i.state_gap > self.limits.robot_max_gap {
+            return Some(StopReason::StaleInput {
+                input: Input::RobotState,
+                age_ns: i.state_gap.saturating_mul(1_000_000),
+                budget_ns: self.limits.robot_max_gap.saturating_mul(1_000_000),
+            });
+        }
+        let imu_age = i.imu_age_ns.unwrap_or(u64::MAX);
+        if imu_age > self.limits.imu_stop_ns {
+            return Some(StopReason::StaleInput {
+                input: Input::HandOrientation,
+                age_ns: imu_age,
+                budget_ns: self.limits.imu_stop_ns,
+            });
+        }
+        if let Some(r) = non_finite(Signal::JointPosition, &i.q)
+            .or_else(|| non_finite(Signal::JointVelocity, &i.dq))
+        {
+            return Some(r);
+        }
+        (0..JOINTS).find_map(|j| {
+            let q = i.q[j];
+            if q < self.limits.position_min[j] || q > self.limits.position_max[j] {
+                Some(StopReason::JointPosition { joint: j, value: q })
+            } else if i.dq[j].abs() > self.limits.velocity_max[j] {
+                Some(StopReason::JointVelocity {
+                    joint: j,
+                    value: i.dq[j],
+                })
+            } else {
+                None
+            }
+        })
+    }
+
+    /// Checks a controller torque command.
+    pub fn check_command(&self, tau: &[f64; JOINTS]) -> Option<StopReason> {
+        if let Some(r) = non_finite(Signal::Torque, tau) {
+            return Some(r);
+        }
+        (0..JOINTS).find_map(|j| {
+            (tau[j].abs() > self.limits.torque_max[j]).then_some(StopReason::CommandTorque {
+                joint: j,
+                value: tau[j],
+            })
+        })
+    }
+
+    fn rate_limited(&self, target: &[f64; JOINTS]) -> [f64; JOINTS] {
+        let step = self.limits.torque_step_max;
+        core::array::from_fn(|j| {
+            let last = self.last_sent[j];
+            last + (target[j] - last).clamp(-step, step)
+        })
+    }
+
+    /// One cycle: `input_fault` from [`Self::check_inputs`], `command` from the controller (if
+    /// it ran), `dq` the measured joint velocities (for the damping).
+    pub fn decide(
+        &mut self,
+        now_ns: u64,
+        input_fault: Option<StopReason>,
+        command: Option<&[f64; JOINTS]>,
+        dq: &[f64; JOINTS],
+    ) -> FrankaDecision {
+        let mut triggered = None;
+        if self.is_running() {
+            let fault = input_fault.or_else(|| match command {
+                Some(c) => self.check_command(c),
+                None => Some(StopReason::NonFinite {
+                    signal: Signal::Torque,
+                    index: 0,
+                }),
+            });
+            match (fault, command) {
+                (None, Some(c)) => {
+                    let tau = self.rate_limited(c);
+                    self.last_sent = tau;
+                    return FrankaDecision {
+                        tau,
+                        finish: false,
+                        triggered: None,
+                    };
+                }
+                _ => {
+                    let reason = fault.unwrap_or(StopReason::NonFinite {
+                        signal: Signal::Torque,
+                        index: 0,
+                    });
+                    triggered = Some(reason);
+                    self.mode = FrankaMode::Damping {
+                        since_ns: now_ns,
+                        reason,
+                    };
+                }
+            }
+        }
+        match self.mode {
+            FrankaMode::Running | FrankaMode::Finished { .. } => FrankaDecision {
+                tau: self.last_sent,
+                finish: true,
+                triggered,
+            },
+            FrankaMode::Damping { since_ns, reason } => {
+                let target: [f64; JOINTS] = core::array::from_fn(|j| {
+                    let v = -self.limits.damping[j] * dq[j];
+                    if v.is_finite() { v } else { 0.0 }
+                });
+                let tau = self.rate_limited(&target);
+                self.last_sent = tau;
+                let at_rest = dq
+                    .iter()
+                    .all(|v| v.is_finite() && v.abs() < self.limits.stop_velocity);
+                let timed_out = now_ns.saturating_sub(since_ns) >= self.limits.stop_timeout_ns;
+                let finish = at_rest || timed_out;
+                if finish {
+                    self.mode = FrankaMode::Finished { reason };
+                }
+                FrankaDecision {
+                    tau,
+                    finish,
+                    triggered,
+                }
+            }
+        }
     }
 }
 

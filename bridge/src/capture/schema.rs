@@ -40,6 +40,7 @@ named! {
     pb::RunInfo => "hrc.capture.v1.RunInfo",
     pb::Signals => "hrc.capture.v1.Signals",
     pb::TransportCycle => "hrc.capture.v1.TransportCycle",
+    pb::HandoverCycle => "hrc.capture.v1.HandoverCycle",
     foxglove::FrameTransform => "foxglove.FrameTransform",
 }
 

@@ -12,6 +12,9 @@
 //! stop commanding (the robot holds) and end the run; the capture is then finalised.
 
 pub mod cycle;
+pub mod handover;
+pub mod handover_cycle;
+pub mod handover_record;
 pub mod record;
 
 use std::path::{Path, PathBuf};
@@ -135,7 +138,7 @@ impl RunReport {
 
 /// Keeps the calling (non-RT) thread off the RT core, so that drivers and capture never compete
 /// with the loop. Best effort: does nothing when there is no other core or the OS refuses.
-fn avoid_core(rt_cpu: Option<usize>) {
+pub(crate) fn avoid_core(rt_cpu: Option<usize>) {
     let Some(rt_cpu) = rt_cpu else { return };
     let n = std::thread::available_parallelism().map_or(1, |n| n.get());
     if n < 2 || rt_cpu >= libc::CPU_SETSIZE as usize {
@@ -154,13 +157,33 @@ fn avoid_core(rt_cpu: Option<usize>) {
     }
 }
 
-fn wall_now_ns() -> u64 {
+/// Ctrl-C / SIGTERM set `stop` (the RT loop then stops the robot safely).
+pub(crate) fn install_signal_handler(runtime: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
+    runtime.spawn(async move {
+        let term = async {
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(mut s) => {
+                    s.recv().await;
+                }
+                Err(_) => std::future::pending::<()>().await,
+            }
+        };
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {},
+            () = term => {},
+        }
+        eprintln!("stop requested: stopping the robot");
+        stop.store(true, Ordering::SeqCst);
+    });
+}
+
+pub(crate) fn wall_now_ns() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
-fn capture_file(cfg: &Config, opts: &RunOptions) -> Result<PathBuf> {
+pub(crate) fn capture_file(cfg: &Config, opts: &RunOptions) -> Result<PathBuf> {
     let p = opts.capture_path.as_ref().unwrap_or(&cfg.capture.path);
     let is_file = p.extension().is_some_and(|e| e == "mcap");
     let path = if is_file {
@@ -326,13 +349,17 @@ async fn connect(
     })
 }
 
-/// Runs the transport experiment described by `loaded` until a stop; see the module docs.
+/// Runs the experiment described by `loaded` until a stop: paper B's transport on a Sawyer
+/// (see the module docs) or paper A's handover on a Franka ([`handover::run_handover`]).
 pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     let cfg = &loaded.config;
     if let Some(s) = opts.seconds
         && !(s.is_finite() && s > 0.0)
     {
         bail!("--seconds must be a positive number, got {s}");
+    }
+    if cfg.franka().is_some() {
+        return handover::run_handover(loaded, opts);
     }
     let period_ns = cfg.period_ns();
     let rt_cpu = cfg.realtime.cpu;
@@ -357,23 +384,7 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     ))?;
 
     if opts.handle_signals {
-        let stop = Arc::clone(&opts.stop);
-        runtime.spawn(async move {
-            let term = async {
-                match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                    Ok(mut s) => {
-                        s.recv().await;
-                    }
-                    Err(_) => std::future::pending::<()>().await,
-                }
-            };
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {},
-                () = term => {},
-            }
-            eprintln!("stop requested: ramping down");
-            stop.store(true, Ordering::SeqCst);
-        });
+        install_signal_handler(&runtime, Arc::clone(&opts.stop));
     }
 
     let (log_w, log_r) = log_ring(RING_CAPACITY);

@@ -1,0 +1,461 @@
+//! `bridge run` with `[robot.franka]`: paper A's handover closed loop on a Franka Panda over
+//! FCI, with the operator's hand orientation from an Xsens MTw Awinda station.
+//!
+//! Threads:
+//! - a tokio runtime runs the Awinda station driver with the orientation pipeline (VQF per MTw,
+//!   paper A eq. 18 calibration) and publishes the hand's newest orientation into a wait-free
+//!   latest-value slot; a second task drives the Franka Hand when the controller asks for a
+//!   grasp or an opening (requests and results through wait-free slots as well);
+//! - the RT thread (pinned, SCHED_FIFO, `mlockall` where allowed) owns the FCI torque-control
+//!   motion: each robot state (1 kHz) → [`HandoverLoop::step`] → torques echoing its
+//!   `message_id`; the robot's state stream is the clock;
+//! - the capture thread drains the log ring into MCAP ([`run_handover_recorder`]).
+//!
+//! Calibration (eq. 18): before the motion starts, the first `sensors.mtw.calibration_samples`
+//! live samples of the hand MTw are taken while the operator holds the calibration pose (the
+//! hand frame then is `controller.handover.r_calib` in the base frame); the orientation at the
+//! last of them becomes the reference the angles (α, β, γ) are measured from.
+//!
+//! Stops: Ctrl-C, the end of `--seconds` and every fault switch to joint damping
+//! (`τ = −K_d q̇`, held to the torque-rate limit) until the joints rest or a timeout, then the
+//! motion is finished (the robot idles). A stale hand orientation first HOLDS the handover.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context as _, Result, bail};
+use controllers::handover::{
+    GripperFeedback, GripperRequest, GripperResult, HandoverController, HandoverParams,
+};
+use drivers::franka::gripper_client::Gripper;
+use drivers::franka::rate_limit::TorqueShaping;
+use drivers::franka::{Client, ClientConfig, ClientError};
+use drivers::xsens::driver::{StationDriver, StationDriverConfig, StationEvent};
+use drivers::xsens::orientation::{AwindaPipeline, OrientationConfig};
+use protocol::fci::RobotMode;
+
+use super::handover_cycle::{
+    GripperCommand, HandSample, HandoverIo, HandoverLoop, MAX_MTWS, MtwOrientation,
+};
+use super::handover_record::run_handover_recorder;
+use super::record::RecorderOptions;
+use super::{
+    RING_CAPACITY, RunOptions, RunReport, avoid_core, capture_file, install_signal_handler,
+    wall_now_ns,
+};
+use crate::capture::{Capture, CaptureOptions, pb, wall_time};
+use crate::config::{Config, FrankaConfig, LoadedConfig, MtwConfig};
+use crate::rt::{SlotReader, SlotWriter, latest_value, log_ring, monotonic_ns};
+use crate::safety::{FrankaLimits, FrankaSupervisor, StopReason};
+
+/// Epsilon of a grasp's width check (libfranka's default 5 mm each way).
+const GRASP_EPSILON_M: f64 = 0.005;
+
+/// The orientation pipeline's settings for the run.
+fn orientation_config(m: &MtwConfig, params: &HandoverParams) -> OrientationConfig {
+    OrientationConfig {
+        use_magnetometer: m.use_magnetometer,
+        hand_in_base_at_calibration: params.r_calib,
+        ..OrientationConfig::default()
+    }
+}
+
+/// The station task: StationDriver → AwindaPipeline → eq. 18 calibration → hand slot.
+/// `calibrated` fires once the first calibrated hand sample is published.
+async fn mtw_task(
+    m: MtwConfig,
+    orientation: OrientationConfig,
+    mut hand_slot: SlotWriter<HandSample>,
+    calibrated: tokio::sync::oneshot::Sender<u32>,
+) {
+    let mut dcfg = StationDriverConfig::new(m.port.clone());
+    dcfg.baud = m.baud;
+    dcfg.channel = m.channel;
+    dcfg.mtws = m.mtws;
+    dcfg.join_timeout = Duration::from_secs_f64(m.join_timeout_s);
+    dcfg.update_rate = m.rate_hz;
+    let mut driver = StationDriver::spawn(dcfg);
+    let mut pipe: Option<AwindaPipeline> = None;
+    let mut hand_id = m.hand_device_id;
+    let mut taken = 0u32;
+    let mut is_calibrated = false;
+    let mut calibrated = Some(calibrated);
+    let mut sample = HandSample::default();
+    while let Some(event) = driver.next().await {
+        match event {
+            StationEvent::Measuring { update_rate } => {
+                tracing::info!("MTw station measuring at {update_rate} Hz");
+                if !is_calibrated {
+                    eprintln!(
+                        "calibration (paper A eq. 18): hold the hand still in the calibration pose ({} samples)",
+                        m.calibration_samples
+                    );
+                } else {
+                    eprintln!(
+                        "MTw station reconnected: calibrating again, hold the calibration pose"
+                    );
+                }
+                pipe = Some(AwindaPipeline::new(update_rate, orientation));
+                taken = 0;
+                is_calibrated = false;
+            }
+            StationEvent::Data(data) => {
+                let Some(p) = pipe.as_mut() else { continue };
+                for est in p.push(&data) {
+                    let id = *hand_id.get_or_insert(est.device_id);
+                    let entry = MtwOrientation {
+                        device_id: est.device_id,
+                        frame: est.frame,
+                        t_ns: monotonic_ns(),
+                        quaternion: est.quaternion,
+                        euler_rad: est.euler_deg.map_or([0.0; 3], |e| e.map(f64::to_radians)),
+                    };
+                    let n = sample.count.min(MAX_MTWS);
+                    match sample
+                        .mtws
+                        .iter()
+                        .take(n)
+                        .position(|x| x.device_id == est.device_id)
+                    {
+                        Some(i) => sample.mtws[i] = entry,
+                        None if n < MAX_MTWS => {
+                            sample.mtws[n] = entry;
+                            sample.count = n + 1;
+                        }
+                        None => {}
+                    }
+                    if est.device_id != id {
+                        continue;
+                    }
+                    if !is_calibrated {
+                        taken += 1;
+                        if taken >= m.calibration_samples {
+                            p.calibrate();
+                            is_calibrated = true;
+                            eprintln!("calibration done: following MTw 0x{id:08X}");
+                        }
+                        continue;
+                    }
+                    if est.euler_deg.is_none() {
+                        continue;
+                    }
+                    sample.hand = entry;
+                    hand_slot.publish(entry.t_ns, sample);
+                    if let Some(tx) = calibrated.take() {
+                        let _ = tx.send(id);
+                    }
+                }
+            }
+            StationEvent::Disconnected { reason } => {
+                tracing::warn!("MTw station disconnected: {reason}");
+                pipe = None;
+            }
+            StationEvent::Stopped => break,
+            other => tracing::info!("MTw station: {other:?}"),
+        }
+    }
+}
+
+/// The gripper task: executes each new command of the controller, reports its result.
+async fn gripper_task(
+    gripper: Gripper,
+    mut commands: SlotReader<GripperCommand>,
+    ready: Arc<tokio::sync::Notify>,
+    mut results: SlotWriter<GripperFeedback>,
+) {
+    let mut last_slot_seq = 0;
+    loop {
+        ready.notified().await;
+        let c = *commands.latest();
+        if c.seq == last_slot_seq {
+            continue;
+        }
+        last_slot_seq = c.seq;
+        let Some(request) = c.value.request else {
+            continue;
+        };
+        let r = match request {
+            GripperRequest::Grasp {
+                width,
+                speed,
+                force,
+            } => {
+                gripper
+                    .grasp(width, speed, force, GRASP_EPSILON_M, GRASP_EPSILON_M)
+                    .await
+            }
+            GripperRequest::Open { width, speed } => gripper.move_to(width, speed).await,
+            GripperRequest::None => continue,
+        };
+        let result = match r {
+            Ok(true) => GripperResult::Success,
+            Ok(false) => GripperResult::Failure,
+            Err(e) => {
+                tracing::warn!("gripper command {}: {e}", c.value.seq);
+                GripperResult::Failure
+            }
+        };
+        results.publish(
+            monotonic_ns(),
+            GripperFeedback {
+                seq: c.value.seq,
+                result,
+            },
+        );
+    }
+}
+
+/// `host:1338` of the robot's address, or the configured gripper address.
+fn gripper_address(f: &FrankaConfig) -> String {
+    if let Some(a) = &f.gripper_address {
+        return a.clone();
+    }
+    let host = match f.address.parse::<std::net::SocketAddr>() {
+        Ok(sa) => sa.ip().to_string(),
+        Err(_) => f
+            .address
+            .rsplit_once(':')
+            .map_or(f.address.as_str(), |(h, _)| h)
+            .to_owned(),
+    };
+    format!("{host}:1338")
+}
+
+/// What the RT thread reports at its end.
+struct RtEnd {
+    cycles: u64,
+    timing: crate::rt::LoopSummary,
+    stop_reason: Option<StopReason>,
+    stop_mono_ns: Option<u64>,
+    commands_sent: u64,
+    finish: Result<(), String>,
+}
+
+/// Runs the handover described by `loaded` until a stop; see the module docs.
+pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
+    let cfg: &Config = &loaded.config;
+    let (Some(f), Some(params), Some(m)) = (cfg.franka(), cfg.handover(), &cfg.sensors.mtw) else {
+        bail!("the handover needs [robot.franka], [controller.handover] and [sensors.mtw]");
+    };
+    let rt_cpu = cfg.realtime.cpu;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("bridge-io")
+        .on_thread_start(move || avoid_core(rt_cpu))
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+
+    // The hand orientation, calibrated before anything moves.
+    let (hand_w, hand_r) = latest_value::<HandSample>();
+    let (cal_tx, cal_rx) = tokio::sync::oneshot::channel();
+    runtime.spawn(mtw_task(
+        m.clone(),
+        orientation_config(m, params),
+        hand_w,
+        cal_tx,
+    ));
+    let wait = Duration::from_secs_f64(m.join_timeout_s) + Duration::from_secs(10);
+    let hand_id = runtime
+        .block_on(async { tokio::time::timeout(wait, cal_rx).await })
+        .map_err(|_| {
+            anyhow::anyhow!(
+                "no calibrated hand orientation from the MTw station on {} within {:.0} s",
+                m.port,
+                wait.as_secs_f64()
+            )
+        })?
+        .context("the MTw task ended")?;
+    tracing::info!("hand MTw 0x{hand_id:08X} calibrated");
+
+    // The Franka Hand.
+    let (gcmd_w, gcmd_r) = latest_value::<GripperCommand>();
+    let (gres_w, gres_r) = latest_value::<GripperFeedback>();
+    let gripper_ready = Arc::new(tokio::sync::Notify::new());
+    if f.gripper {
+        let addr = gripper_address(f);
+        let gripper = runtime
+            .block_on(Gripper::connect(&addr))
+            .with_context(|| format!("connecting to the Franka Hand at {addr}"))?;
+        runtime.spawn(gripper_task(
+            gripper,
+            gcmd_r,
+            Arc::clone(&gripper_ready),
+            gres_w,
+        ));
+    }
+
+    // The arm.
+    let ccfg = ClientConfig {
+        version: f.version.into(),
+        udp_timeout: Duration::from_secs_f64(f.udp_timeout_ms / 1000.0),
+        shaping: TorqueShaping {
+            limit_rate: f.rate_limit,
+            cutoff_frequency: f.cutoff_frequency_hz,
+        },
+        ..ClientConfig::default()
+    };
+    let mut client = Client::connect(&f.address, ccfg)
+        .with_context(|| format!("connecting to the Franka at {}", f.address))?;
+    let mode = client.state().robot_mode;
+    if mode != RobotMode::Idle {
+        bail!(
+            "the robot is not idle (robot_mode {mode:?}): release the user stop, recover errors in Desk, then run again"
+        );
+    }
+
+    if opts.handle_signals {
+        install_signal_handler(&runtime, Arc::clone(&opts.stop));
+    }
+    let (log_w, log_r) = log_ring(RING_CAPACITY);
+    let mut io = HandoverIo {
+        hand: hand_r,
+        gripper_command: gcmd_w,
+        gripper_ready,
+        gripper_result: gres_r,
+        log: log_w,
+        operator_stop: Arc::clone(&opts.stop),
+    };
+    let limits = FrankaLimits::from_config(&cfg.safety);
+    let controller = HandoverController::new(params.clone());
+    let seconds = opts.seconds;
+    let (setup_tx, setup_rx) = std::sync::mpsc::channel();
+    let rt_thread = crate::rt::spawn("bridge-rt", cfg.rt_config(), move |setup| {
+        let _ = setup_tx.send(setup);
+        let mut lp = HandoverLoop::new(controller, FrankaSupervisor::new(limits), None);
+        let mut stop_at = None;
+        let finish = run_motion(&mut client, &mut lp, &mut io, seconds, &mut stop_at);
+        RtEnd {
+            cycles: lp.cycles(),
+            timing: lp.stats().summary(),
+            stop_reason: lp.stop_reason(),
+            stop_mono_ns: stop_at,
+            commands_sent: client.stats().commands_sent,
+            finish,
+        }
+    })
+    .context("spawning the RT thread")?;
+    let setup = setup_rx
+        .recv()
+        .context("the RT thread ended before reporting its set-up")?;
+    let refusals = setup.refusals();
+    for r in &refusals {
+        tracing::warn!("REAL-TIME NOT GRANTED: {r}");
+        eprintln!("WARNING: real-time not granted: {r}");
+    }
+
+    let capture_path = capture_file(cfg, &opts)?;
+    let run_info = pb::RunInfo {
+        wall_time: Some(wall_time(wall_now_ns())),
+        software_version: env!("CARGO_PKG_VERSION").to_owned(),
+        config_toml: loaded.text.clone(),
+        config_path: loaded.path.clone(),
+        realtime_granted: setup.fully_granted(),
+        realtime_refusals: refusals.clone(),
+        command_line: opts.command_line.clone(),
+    };
+    let capture = Capture::create(
+        &capture_path,
+        &CaptureOptions {
+            compress: cfg.capture.compress,
+            ..CaptureOptions::default()
+        },
+        &run_info,
+    )?;
+    let rec_opts = RecorderOptions {
+        channels: cfg.capture.channels.clone(),
+        timing_every: Duration::from_secs_f64(cfg.capture.timing_every_s),
+        wall_offset_ns: wall_now_ns() as i128 - monotonic_ns() as i128,
+        period_ns: super::handover_cycle::FRANKA_PERIOD_NS,
+    };
+    let hold_ms = cfg.safety.imu_max_age_ms;
+    let recorder = std::thread::Builder::new()
+        .name("bridge-capture".into())
+        .spawn(move || {
+            avoid_core(rt_cpu);
+            run_handover_recorder(capture, log_r, rec_opts, hold_ms)
+        })
+        .context("spawning the capture thread")?;
+
+    let rt_result = rt_thread.join();
+    let rec_result = recorder.join();
+    runtime.shutdown_timeout(Duration::from_millis(200));
+    let end = rt_result.map_err(|_| {
+        anyhow::anyhow!("the RT thread panicked: the robot stops by its own reflex")
+    })?;
+    let rec = rec_result
+        .map_err(|_| anyhow::anyhow!("the capture thread panicked"))?
+        .context("writing the capture")?;
+    if let Err(e) = &end.finish {
+        tracing::error!("finishing the motion: {e}");
+        eprintln!("WARNING: the motion did not finish cleanly: {e}");
+    }
+    if let Some(r) = end.stop_reason
+        && r.is_fault()
+    {
+        tracing::error!(reason = r.code(), "SAFE STOP: {r}");
+        eprintln!(
+            "SAFE STOP: {r} — joints damped to rest, motion finished, the robot idles; start a new `bridge run` to continue"
+        );
+    }
+    Ok(RunReport {
+        cycles: end.cycles,
+        timing: end.timing,
+        stop_reason: end.stop_reason,
+        stop_mono_ns: end.stop_mono_ns,
+        rt_refusals: refusals,
+        capture_path,
+        captured_cycles: rec.cycles,
+        safety_events: rec.safety_events,
+        ring_drops: rec.ring_drops,
+        commands_sent: end.commands_sent,
+        capture: rec.capture,
+    })
+}
+
+/// The torque-control motion on the RT thread: states in, torques out, until the supervisor
+/// finishes the motion (then `TorqueControl::finish`) or the robot ends it.
+fn run_motion(
+    client: &mut Client,
+    lp: &mut HandoverLoop,
+    io: &mut HandoverIo,
+    seconds: Option<f64>,
+    stop_at: &mut Option<u64>,
+) -> Result<(), String> {
+    let mut tc = client
+        .start_torque_control()
+        .map_err(|e| format!("starting torque control: {e}"))?;
+    if let Some(s) = seconds {
+        lp.set_end_of_run(monotonic_ns() + (s * 1e9) as u64);
+    }
+    loop {
+        let state = match tc.recv_state() {
+            Ok(s) => s,
+            Err(e) => {
+                let code = tc.state().robot_mode.code();
+                let reason = match &e {
+                    ClientError::MotionAborted { .. } => StopReason::RobotReflex { code },
+                    _ => StopReason::StaleInput {
+                        input: crate::safety::Input::RobotState,
+                        age_ns: u64::MAX,
+                        budget_ns: super::handover_cycle::FRANKA_PERIOD_NS,
+                    },
+                };
+                lp.robot_stopped(io, reason, monotonic_ns());
+                stop_at.get_or_insert(monotonic_ns());
+                return Err(format!("the robot ended the motion: {e}"));
+            }
+        };
+        let now = monotonic_ns();
+        let step = lp.step(io, state, now);
+        if step.triggered.is_some() {
+            stop_at.get_or_insert(now);
+        }
+        if step.finish {
+            return tc.finish().map_err(|e| format!("finishing: {e}"));
+        }
+        if let Err(e) = tc.send_torques(&step.tau) {
+            return Err(format!("sending torques: {e}"));
+        }
+    }
+}
