@@ -1,0 +1,334 @@
+//! `bridge run` with `[robot.franka]`: paper A's handover closed loop against the in-process
+//! Franka emulator (FCI on 127.0.0.1, own ports, with the Hand) and an in-process Awinda station
+//! emulator on a pty (two MTws, the hand being the second).
+//!
+//! 1. A 4 s run: about one cycle per robot state (1 kHz), every cycle captured, the pose error to
+//!    the hand falls, ‖σ‖ stays bounded, no reflex; the planned end damps the joints and
+//!    finishes the motion, the emulator then reports the robot idle.
+//! 2. The station goes silent mid-run: the handover HOLDS its reference (q* frozen) for as long
+//!    as the hand orientation is between 100 ms and 1 s old, then safe-stops: joint damping
+//!    within the torque-rate limit, motion finished, robot idle, exit code 3.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use bridge::capture::pb;
+use bridge::run::{RunOptions, RunReport, run};
+use bridge::safety::{Input, StopReason};
+use drivers::franka::gripper_server::GripperServerConfig;
+use drivers::franka::gripper_sim::HandConfig;
+use drivers::franka::{Client, ClientConfig, Emulator, EmulatorConfig, EmulatorHandle};
+use drivers::xsens::motion::{OrientationSource, Stationary};
+use drivers::xsens::quat;
+use drivers::xsens::station_emulator::{StationEmulator, StationEmulatorConfig};
+use prost::Message as _;
+use protocol::fci::RobotMode;
+
+const HAND_MTW: u32 = 0x00B4_1001;
+
+fn start_station(io: &tokio::runtime::Runtime) -> StationEmulator {
+    let _guard = io.enter();
+    let sources: Vec<Box<dyn OrientationSource>> = vec![
+        Box::new(Stationary(quat::from_zyx(0.0, 0.0, 0.4))),
+        Box::new(Stationary(quat::from_zyx(0.1, -0.2, 0.3))),
+    ];
+    StationEmulator::spawn(StationEmulatorConfig::with_mtws(2), sources, None).unwrap()
+}
+
+fn start_franka() -> EmulatorHandle {
+    Emulator::start(EmulatorConfig {
+        port: 0,
+        gripper: Some(GripperServerConfig {
+            port: 0,
+            hand: HandConfig {
+                object_width: Some(0.03),
+                ..HandConfig::default()
+            },
+            ..GripperServerConfig::default()
+        }),
+        ..EmulatorConfig::default()
+    })
+    .unwrap()
+}
+
+fn config(franka: &EmulatorHandle, station: &StationEmulator) -> bridge::config::LoadedConfig {
+    let text = format!(
+        r#"
+[robot.franka]
+address = "{arm}"
+gripper = true
+gripper_address = "{hand}"
+
+[sensors.mtw]
+port = "{port}"
+mtws = 2
+rate_hz = 100
+hand_device_id = 0x{HAND_MTW:08X}
+calibration_samples = 20
+
+[controller.handover]
+
+[safety]
+imu_max_age_ms = 100.0
+imu_stop_age_ms = 1000.0
+
+[capture]
+channels = ["cycles", "timing"]
+"#,
+        arm = franka.addr,
+        hand = franka.gripper_addr.unwrap(),
+        port = station.slave_path().display(),
+    );
+    bridge::config::LoadedConfig {
+        path: "handover-test.toml".into(),
+        config: bridge::config::parse("handover-test.toml", &text).unwrap(),
+        text,
+    }
+}
+
+fn read_capture(path: &std::path::Path) -> (Vec<pb::HandoverCycle>, Vec<pb::SafetyEvent>, usize) {
+    let bytes = std::fs::read(path).unwrap();
+    let (mut cycles, mut events, mut timing) = (Vec::new(), Vec::new(), 0);
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            "/handover/cycle" => cycles.push(pb::HandoverCycle::decode(&m.data[..]).unwrap()),
+            "/safety" => events.push(pb::SafetyEvent::decode(&m.data[..]).unwrap()),
+            "/timing" => timing += 1,
+            _ => {}
+        }
+    }
+    (cycles, events, timing)
+}
+
+fn robot_mode_after(franka: &EmulatorHandle) -> RobotMode {
+    let client = Client::connect(&franka.addr.to_string(), ClientConfig::default()).unwrap();
+    client.state().robot_mode
+}
+
+fn print_report(what: &str, r: &RunReport) {
+    println!("{what}: {}", r.summary_text());
+}
+
+/// Checks of every capture: counts, continuity, the damping stop and the finish.
+fn check_common(report: &RunReport, cycles: &[pb::HandoverCycle], stop_torque_step: f64) {
+    assert_eq!(cycles.len() as u64, report.cycles, "every cycle captured");
+    assert_eq!(report.captured_cycles, report.cycles);
+    assert_eq!(report.ring_drops, 0);
+    assert!(cycles.windows(2).all(|w| w[1].cycle == w[0].cycle + 1));
+    // One cycle per robot state: message ids advance by the recorded gaps.
+    for w in cycles.windows(2) {
+        assert_eq!(w[1].message_id - w[0].message_id, w[1].state_gap);
+    }
+    let lost: u64 = cycles.iter().skip(1).map(|c| c.state_gap - 1).sum();
+    let span = cycles.last().unwrap().message_id - cycles[0].message_id + 1;
+    assert_eq!(span, report.cycles + lost);
+    assert!(
+        lost * 100 <= span,
+        "at most 1 % of the robot's states missed: {lost} of {span}"
+    );
+    // The stop: damping from the first non-running cycle, each step within the rate limit,
+    // the last cycle carries the finish flag.
+    let first_stop = cycles
+        .iter()
+        .position(|c| c.supervisor != "running")
+        .expect("a stop");
+    assert!(cycles[..first_stop].iter().all(|c| !c.finish));
+    for w in cycles[first_stop - 1..].windows(2) {
+        for j in 0..7 {
+            let step = (w[1].sent_torque[j] - w[0].sent_torque[j]).abs();
+            assert!(
+                step <= stop_torque_step + 1e-9,
+                "torque step {step} N·m at cycle {} joint {j}",
+                w[1].cycle
+            );
+        }
+    }
+    for c in &cycles[first_stop..] {
+        assert!(!c.controller_ran);
+    }
+    let last = cycles.last().unwrap();
+    assert!(last.finish, "the motion is finished");
+    assert_eq!(last.supervisor, "finished");
+    let damped = cycles.len() - first_stop;
+    let max_dq = last.dq.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    println!(
+        "stop: {damped} damping cycles, final max |dq| {max_dq:.4} rad/s, final torque {:?}",
+        last.sent_torque
+    );
+    assert!(
+        max_dq < 0.02 || damped >= 1900,
+        "damped to rest or timed out (2 s): {damped} cycles, |dq| {max_dq}"
+    );
+}
+
+#[test]
+fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_station() {
+    let io = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let franka = start_franka();
+    let dir = std::env::temp_dir().join(format!("bridge-run-handover-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+
+    // ---- 1. A planned 4 s run.
+    let station = start_station(&io);
+    let loaded = config(&franka, &station);
+    let capture = dir.join("run.mcap");
+    let opts = RunOptions {
+        seconds: Some(4.0),
+        handle_signals: false,
+        capture_path: Some(capture.clone()),
+        command_line: "test".into(),
+        ..RunOptions::default()
+    };
+    let report = run(&loaded, opts).unwrap();
+    print_report("planned run", &report);
+    assert_eq!(report.stop_reason, Some(StopReason::EndOfRun));
+    assert_eq!(report.exit_code(), 0);
+    let (cycles, events, timing) = read_capture(&capture);
+    check_common(&report, &cycles, 1.0);
+    assert!(timing >= 2);
+    let running: Vec<&pb::HandoverCycle> = cycles
+        .iter()
+        .filter(|c| c.supervisor == "running")
+        .collect();
+    // 4 s at 1 kHz, clocked by the emulator's states (it re-anchors its ticks under load
+    // rather than bursting, so fewer rather than more): within 15 %.
+    let n = running.len() as f64;
+    assert!(
+        (3400.0..=4050.0).contains(&n),
+        "≈ 4000 running cycles in 4 s at 1 kHz: {n}"
+    );
+    // Per-MTw orientation: both MTws, the configured one is the hand, near its calibration pose.
+    let last_running = *running.last().unwrap();
+    assert_eq!(last_running.mtws.len(), 2);
+    let hand = last_running.mtws.iter().find(|m| m.hand).unwrap();
+    assert_eq!(hand.device_id, HAND_MTW);
+    assert_eq!(hand.quaternion.len(), 4);
+    for (a, b) in hand.euler_rad.iter().zip(&last_running.imu_euler) {
+        assert_eq!(a, b, "the hand's angles are the controller's input");
+    }
+    assert!(
+        hand.euler_rad.iter().all(|a| a.abs() < 0.05),
+        "a still hand stays at its calibration pose: {:?}",
+        hand.euler_rad
+    );
+    // The controller ran every running cycle, reached toward the hand, σ bounded.
+    assert!(
+        running
+            .iter()
+            .all(|c| c.controller_ran && c.controller_fault.is_empty())
+    );
+    assert!(running.iter().filter(|c| c.imu_valid).count() as f64 > 0.95 * n);
+    let e0 = running[0].position_error_norm;
+    let e_end = last_running.position_error_norm;
+    let max_sigma = running.iter().map(|c| c.sigma_norm).fold(0.0, f64::max);
+    let phases: Vec<&str> = running.iter().map(|c| c.phase.as_str()).collect();
+    println!(
+        "pose error {e0:.4} m → {e_end:.4} m (orientation {:.4} → {:.4} rad), max ‖σ‖ {max_sigma:.4}, ρ̂ {:.4}, final phase {}, gripper requests {}",
+        running[0].orientation_error_norm,
+        last_running.orientation_error_norm,
+        last_running.rho_hat,
+        last_running.phase,
+        running
+            .iter()
+            .filter(|c| !c.gripper_request.is_empty())
+            .count()
+    );
+    assert!(
+        e_end < 0.3 * e0,
+        "the end-effector approached the hand: {e0} m → {e_end} m"
+    );
+    assert!(
+        max_sigma.is_finite() && max_sigma < 1.0,
+        "‖σ‖ bounded: {max_sigma}"
+    );
+    assert!(phases.contains(&"reach"));
+    assert_eq!(events.len(), 1, "{events:?}");
+    assert_eq!(events[0].reason, "end_of_run");
+    assert_eq!(events[0].action, "joint_damping_then_finish");
+    // The robot saw one motion, finished, no reflex, and idles.
+    assert_eq!(franka.stats.reflexes.load(Ordering::Relaxed), 0);
+    assert_eq!(franka.stats.motions_finished.load(Ordering::Relaxed), 1);
+    assert_eq!(robot_mode_after(&franka), RobotMode::Idle);
+
+    // ---- 2. The station goes silent mid-run.
+    let station = start_station(&io);
+    let loaded = config(&franka, &station);
+    let capture = dir.join("stale.mcap");
+    let stop = Arc::new(AtomicBool::new(false));
+    let opts = RunOptions {
+        seconds: None,
+        stop: Arc::clone(&stop),
+        handle_signals: false,
+        capture_path: Some(capture.clone()),
+        command_line: "test".into(),
+    };
+    let (done_tx, done_rx) = std::sync::mpsc::channel();
+    let runner = std::thread::spawn(move || {
+        let r = run(&loaded, opts);
+        let _ = done_tx.send(());
+        r
+    });
+    // Calibration (20 samples after the MTws joined) then a second of tracking.
+    let before = franka.stats.motions_started.load(Ordering::Relaxed);
+    let t0 = std::time::Instant::now();
+    while franka.stats.motions_started.load(Ordering::Relaxed) == before {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the motion never started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(1000));
+    drop(station);
+    if done_rx.recv_timeout(Duration::from_secs(10)).is_err() {
+        stop.store(true, Ordering::SeqCst);
+        panic!("the run did not stop after the station went silent");
+    }
+    let report = runner.join().unwrap().unwrap();
+    print_report("silent station", &report);
+    let Some(StopReason::StaleInput {
+        input: Input::HandOrientation,
+        budget_ns,
+        ..
+    }) = report.stop_reason
+    else {
+        panic!(
+            "expected a stale hand-orientation stop, got {:?}",
+            report.stop_reason
+        );
+    };
+    assert_eq!(budget_ns, 1_000_000_000);
+    assert_eq!(report.exit_code(), 3);
+    let (cycles, events, _) = read_capture(&capture);
+    check_common(&report, &cycles, 1.0);
+    // First the hold, then the stop.
+    let reasons: Vec<&str> = events.iter().map(|e| e.reason.as_str()).collect();
+    assert_eq!(reasons, ["imu_stale_hold", "stale_input"], "{events:?}");
+    let held: Vec<&pb::HandoverCycle> = cycles
+        .iter()
+        .filter(|c| c.imu_hold && c.supervisor == "running")
+        .collect();
+    // Held from 100 ms to 1 s of IMU age: ≈ 900 robot cycles (wall-clock ages against a
+    // robot-clocked loop: ± 25 %).
+    println!("held {} cycles", held.len());
+    assert!(
+        (650..=1150).contains(&held.len()),
+        "≈ 900 cycles of hold: {}",
+        held.len()
+    );
+    assert!(held.iter().all(|c| c.controller_ran && !c.imu_valid));
+    assert!(
+        held.windows(2).all(|w| w[0].q_ref == w[1].q_ref),
+        "the reference is held while the IMU is stale"
+    );
+    assert_eq!(franka.stats.reflexes.load(Ordering::Relaxed), 0);
+    assert_eq!(franka.stats.motions_finished.load(Ordering::Relaxed), 2);
+    assert_eq!(robot_mode_after(&franka), RobotMode::Idle);
+    let _ = std::fs::remove_dir_all(&dir);
+}
