@@ -188,6 +188,9 @@ pub fn replay_bytes(bytes: &[u8]) -> Result<ReplayReport> {
     if !bytes.starts_with(mcap::MAGIC) {
         bail!("not an MCAP file (no MCAP magic at the start)");
     }
+    if crate::run::handover_replay::is_handover_capture(bytes) {
+        return crate::run::handover_replay::replay_handover_bytes(bytes);
+    }
     let stream = mcap::MessageStream::new(bytes).context("not an MCAP file")?;
     for m in stream {
         let m = m.context("reading the capture")?;

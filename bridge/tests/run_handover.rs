@@ -70,6 +70,10 @@ calibration_samples = 20
 [controller.handover]
 
 [safety]
+# The shipped configs keep 3 robot cycles; this VM (2 cores shared with other builds) sometimes
+# delays the unpinned, non-FIFO RT thread by several ms, so the test allows 15 (below the
+# robot's own 20-missed-commands reflex). The check itself is exercised in safety.rs.
+robot_state_max_age_cycles = 15.0
 imu_max_age_ms = 100.0
 imu_stop_age_ms = 1000.0
 
@@ -100,6 +104,40 @@ fn read_capture(path: &std::path::Path) -> (Vec<pb::HandoverCycle>, Vec<pb::Safe
         }
     }
     (cycles, events, timing)
+}
+
+/// `bridge inspect` lists the handover channels; `bridge replay` re-runs the controller on the
+/// recorded inputs and matches every compared output bit for bit.
+fn inspect_and_replay(path: &std::path::Path, cycles: &[pb::HandoverCycle], events: usize) {
+    let inspect = bridge::inspect::inspect_file(path).unwrap();
+    let ch = inspect
+        .channels
+        .iter()
+        .find(|c| c.topic == "/handover/cycle")
+        .expect("inspect lists /handover/cycle");
+    assert_eq!(ch.messages, cycles.len() as u64);
+    assert_eq!(inspect.safety_events.len(), events);
+    assert!(inspect.read_error.is_none());
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bridge"))
+        .arg("replay")
+        .arg(path)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    println!("{stdout}");
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let replay = bridge::replay::replay_file(path).unwrap();
+    let ran = cycles.iter().filter(|c| c.controller_ran).count() as u64;
+    assert!(replay.all_match(), "{}", replay.summary_text());
+    assert_eq!(replay.compared, ran);
+    assert_eq!(replay.missing_cycles, 0);
+    // τ, q*, e, the three weight norms and six scalars per controller cycle.
+    assert_eq!(replay.values_compared, ran * 29);
 }
 
 fn robot_mode_after(franka: &EmulatorHandle) -> RobotMode {
@@ -248,6 +286,7 @@ fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_
         "‖σ‖ bounded: {max_sigma}"
     );
     assert!(phases.contains(&"reach"));
+    inspect_and_replay(&capture, &cycles, events.len());
     assert_eq!(events.len(), 1, "{events:?}");
     assert_eq!(events[0].reason, "end_of_run");
     assert_eq!(events[0].action, "joint_damping_then_finish");
@@ -310,6 +349,7 @@ fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_
     // First the hold, then the stop.
     let reasons: Vec<&str> = events.iter().map(|e| e.reason.as_str()).collect();
     assert_eq!(reasons, ["imu_stale_hold", "stale_input"], "{events:?}");
+    inspect_and_replay(&capture, &cycles, events.len());
     let held: Vec<&pb::HandoverCycle> = cycles
         .iter()
         .filter(|c| c.imu_hold && c.supervisor == "running")
@@ -331,4 +371,61 @@ fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_
     assert_eq!(franka.stats.motions_finished.load(Ordering::Relaxed), 2);
     assert_eq!(robot_mode_after(&franka), RobotMode::Idle);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn shipped(name: &str) -> std::path::PathBuf {
+    std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("configs")
+        .join(name)
+}
+
+#[test]
+fn shipped_handover_configs_load_and_bad_fields_are_named() {
+    for name in ["handover-panda.toml", "handover-panda-emulated.toml"] {
+        let c = bridge::config::load(&shipped(name)).unwrap().config;
+        let f = c.franka().expect("a Franka");
+        assert!(f.gripper && f.rate_limit);
+        assert_eq!(f.version, bridge::config::FrankaVersion::Auto);
+        let m = c.sensors.mtw.as_ref().expect("an MTw station");
+        assert_eq!((m.channel, m.mtws, m.rate_hz), (19, 1, Some(100)));
+        // Paper A §VI defaults are kept unless overridden.
+        let h = c.handover().unwrap();
+        assert_eq!(h.nu, 0.6);
+        assert_eq!(h.hand_position, [0.47, 0.18, 0.47]);
+        assert_eq!(
+            (c.safety.imu_max_age_ms, c.safety.imu_stop_age_ms),
+            (100.0, 1000.0)
+        );
+        assert_eq!(c.safety.robot_state_max_age_cycles, 3.0);
+        assert_eq!(c.safety.franka.torque_limit_nm[0], 87.0);
+    }
+    let good = std::fs::read_to_string(shipped("handover-panda-emulated.toml")).unwrap();
+    let err = |from: &str, to: &str| {
+        assert!(good.contains(from), "{from}");
+        bridge::config::parse("bad.toml", &good.replace(from, to)).unwrap_err()
+    };
+    let e = err("version = \"auto\"", "version = 7");
+    assert_eq!(e.field, "robot.franka.version");
+    assert!(e.reason.contains("5, 10 or"), "{e}");
+    let e = err("channel = 19", "channel = 30");
+    assert_eq!(
+        e.to_string(),
+        "bad.toml: sensors.mtw.channel: the Awinda radio channel must be 11..=25, got 30"
+    );
+    let e = err("rate_hz = 100", "rate_hz = 150");
+    assert_eq!(e.field, "sensors.mtw.rate_hz");
+    let e = err("imu_stop_age_ms = 1000.0", "imu_stop_age_ms = 50.0");
+    assert_eq!(e.field, "safety.imu_stop_age_ms");
+    let e = err(
+        "torque_rate_limit_nm_s = 1000.0",
+        "torque_rate_limit_nm_s = 5000.0",
+    );
+    assert_eq!(e.field, "safety.franka.torque_rate_limit_nm_s");
+    let e = err("[controller.handover]", "[controller.transport]");
+    assert_eq!(e.field, "robot.franka");
+    let e = err("calibration_samples = 100", "calibration_samples = 0");
+    assert_eq!(e.field, "sensors.mtw.calibration_samples");
+    let e = err("port = \"/tmp/hrc-mtw-station\"", "");
+    assert!(e.reason.contains("port"), "{e}");
 }

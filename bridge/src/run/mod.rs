@@ -15,6 +15,7 @@ pub mod cycle;
 pub mod handover;
 pub mod handover_cycle;
 pub mod handover_record;
+pub mod handover_replay;
 pub mod record;
 
 use std::path::{Path, PathBuf};

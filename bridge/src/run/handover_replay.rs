@@ -1,0 +1,188 @@
+//! `bridge replay` of a handover capture: re-runs paper A's [`HandoverController`] offline on
+//! the inputs `/handover/cycle` recorded (dt, q, q̇, the hand angles and IMU age as given to
+//! the controller, the gripper feedback) and checks its outputs bit for bit.
+//!
+//! [`HandoverController::step`] is deterministic, so any difference means the capture was
+//! altered, the controller code changed since the run, or cycles are missing. Compared per
+//! cycle in which the controller ran: the torque `τ`, the reference `q*`, the pose error `e`,
+//! `‖σ‖`, `ρ̂`, the error norms, the DNN weight norms and the gripper sequence. The torque
+//! actually sent is the supervisor's (rate-limited, or damping after a stop) and is not compared.
+
+use anyhow::{Context, Result, bail};
+use controllers::handover::{
+    GripperFeedback, GripperResult, HandoverController, HandoverInput, HandoverParams,
+};
+use controllers::model::Joints;
+use prost::Message;
+
+use crate::capture::pb;
+use crate::replay::{Mismatch, ReplayReport};
+
+/// The `/handover/cycle` topic.
+pub const HANDOVER_CYCLE_TOPIC: &str = "/handover/cycle";
+
+/// Whether `bytes` is an MCAP capture with handover cycles.
+pub fn is_handover_capture(bytes: &[u8]) -> bool {
+    let Ok(stream) = mcap::MessageStream::new(bytes) else {
+        return false;
+    };
+    stream
+        .take_while(Result::is_ok)
+        .flatten()
+        .any(|m| m.channel.topic == HANDOVER_CYCLE_TOPIC)
+}
+
+fn joints(name: &str, cycle: u64, v: &[f64]) -> Result<Joints> {
+    let a = <[f64; 7]>::try_from(v)
+        .map_err(|_| anyhow::anyhow!("cycle {cycle}: {name} has {} values, not 7", v.len()))?;
+    Ok(Joints::from(a))
+}
+
+fn gripper_result(name: &str) -> GripperResult {
+    match name {
+        "success" => GripperResult::Success,
+        "failure" => GripperResult::Failure,
+        _ => GripperResult::Pending,
+    }
+}
+
+struct Compare<'a> {
+    report: &'a mut ReplayReport,
+    cycle: u64,
+    differs: bool,
+}
+
+impl Compare<'_> {
+    fn value(&mut self, field: impl FnOnce() -> String, recorded: f64, replayed: f64) {
+        self.report.values_compared += 1;
+        if recorded.to_bits() != replayed.to_bits() {
+            self.differs = true;
+            if self.report.first_mismatch.is_none() {
+                self.report.first_mismatch = Some(Mismatch {
+                    cycle: self.cycle,
+                    field: field(),
+                    recorded,
+                    replayed,
+                });
+            }
+        }
+    }
+
+    fn slice(&mut self, name: &str, recorded: &[f64], replayed: &[f64]) {
+        if recorded.len() != replayed.len() {
+            self.value(
+                || format!("{name}.len"),
+                recorded.len() as f64,
+                replayed.len() as f64,
+            );
+            return;
+        }
+        for (i, (r, p)) in recorded.iter().zip(replayed).enumerate() {
+            self.value(|| format!("{name}[{i}]"), *r, *p);
+        }
+    }
+}
+
+/// Replays the handover capture in `bytes`; the parameters come from its RunInfo.
+pub fn replay_handover_bytes(bytes: &[u8]) -> Result<ReplayReport> {
+    let mut info = None;
+    let mut cycles = Vec::new();
+    for m in mcap::MessageStream::new(bytes).context("not an MCAP file")? {
+        let m = m.context("reading the capture")?;
+        match m.channel.topic.as_str() {
+            "/run_info" => {
+                info = Some(pb::RunInfo::decode(&m.data[..]).context("decoding RunInfo")?);
+            }
+            HANDOVER_CYCLE_TOPIC => cycles
+                .push(pb::HandoverCycle::decode(&m.data[..]).context("decoding a HandoverCycle")?),
+            _ => {}
+        }
+    }
+    let Some(info) = info else {
+        bail!("the capture has no /run_info record");
+    };
+    let config = crate::config::parse(&info.config_path, &info.config_toml)
+        .context("parsing the configuration recorded in the capture's RunInfo")?;
+    let Some(params) = config.handover() else {
+        bail!("the recorded configuration has no [controller.handover]");
+    };
+    replay_handover_cycles(params, &cycles)
+}
+
+/// Re-runs a controller with `params` on `cycles` (in order) and compares.
+pub fn replay_handover_cycles(
+    params: &HandoverParams,
+    cycles: &[pb::HandoverCycle],
+) -> Result<ReplayReport> {
+    let mut controller = HandoverController::new(params.clone());
+    let mut report = ReplayReport::default();
+    let mut prev = None;
+    for c in cycles {
+        report.cycles += 1;
+        if let Some(p) = prev
+            && c.cycle > p + 1
+        {
+            report.missing_cycles += c.cycle - p - 1;
+        }
+        prev = Some(c.cycle);
+        if !c.controller_ran {
+            continue;
+        }
+        let euler = <[f64; 3]>::try_from(c.imu_euler.as_slice()).map_err(|_| {
+            anyhow::anyhow!(
+                "cycle {}: imu_euler has {} values, not 3",
+                c.cycle,
+                c.imu_euler.len()
+            )
+        })?;
+        let out = controller.step(&HandoverInput {
+            dt: c.dt,
+            q: joints("q", c.cycle, &c.q)?,
+            dq: joints("dq", c.cycle, &c.dq)?,
+            imu_euler: euler.into(),
+            imu_age: c.imu_age_s,
+            hand_position: None,
+            gripper: GripperFeedback {
+                seq: c.gripper_feedback_seq,
+                result: gripper_result(&c.gripper_result),
+            },
+        });
+        report.compared += 1;
+        let d = &out.diagnostics;
+        let mut cmp = Compare {
+            report: &mut report,
+            cycle: c.cycle,
+            differs: false,
+        };
+        cmp.slice("tau_controller", &c.tau_controller, out.tau.as_slice());
+        cmp.slice("q_ref", &c.q_ref, d.q_ref.as_slice());
+        cmp.slice("pose_error", &c.pose_error, d.pose_error.as_slice());
+        cmp.slice("weight_norms", &c.weight_norms, &d.weight_norms);
+        for (name, r, p) in [
+            ("sigma_norm", c.sigma_norm, d.sigma_norm),
+            ("rho_hat", c.rho_hat, d.rho_hat),
+            (
+                "position_error_norm",
+                c.position_error_norm,
+                d.position_error_norm,
+            ),
+            (
+                "orientation_error_norm",
+                c.orientation_error_norm,
+                d.orientation_error_norm,
+            ),
+            ("joint_error_norm", c.joint_error_norm, d.joint_error_norm),
+            (
+                "gripper_seq",
+                f64::from(c.gripper_seq),
+                f64::from(out.gripper_seq),
+            ),
+        ] {
+            cmp.value(|| name.to_owned(), r, p);
+        }
+        if cmp.differs {
+            report.mismatched_cycles += 1;
+        }
+    }
+    Ok(report)
+}
