@@ -2,9 +2,11 @@
 //! Franka emulator (FCI on 127.0.0.1, own ports, with the Hand) and an in-process Awinda station
 //! emulator on a pty (two MTws, the hand being the second).
 //!
-//! 1. A 4 s run: about one cycle per robot state (1 kHz), every cycle captured, the pose error to
-//!    the hand falls, ‖σ‖ stays bounded, no reflex; the planned end damps the joints and
-//!    finishes the motion, the emulator then reports the robot idle.
+//! 1. A 9 s run: one cycle per robot state (1 kHz), every cycle captured; the pose error to the
+//!    hand falls to the tolerance, the Hand grasps (request and result through the slots) and
+//!    the arm heads for `q_place`; ‖σ‖ stays bounded, no reflex; the planned end damps the joints
+//!    and finishes the motion, the emulator then reports the robot idle. Inspect and a bit-exact
+//!    replay of the controller work on the capture.
 //! 2. The station goes silent mid-run: the handover HOLDS its reference (q* frozen) for as long
 //!    as the hand orientation is between 100 ms and 1 s old, then safe-stops: joint damping
 //!    within the torque-rate limit, motion finished, robot idle, exit code 3.
@@ -217,7 +219,7 @@ fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_
     let loaded = config(&franka, &station);
     let capture = dir.join("run.mcap");
     let opts = RunOptions {
-        seconds: Some(4.0),
+        seconds: Some(9.0),
         handle_signals: false,
         capture_path: Some(capture.clone()),
         command_line: "test".into(),
@@ -238,8 +240,8 @@ fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_
     // rather than bursting, so fewer rather than more): within 15 %.
     let n = running.len() as f64;
     assert!(
-        (3400.0..=4050.0).contains(&n),
-        "≈ 4000 running cycles in 4 s at 1 kHz: {n}"
+        (7650.0..=9050.0).contains(&n),
+        "≈ 9000 running cycles in 9 s at 1 kHz: {n}"
     );
     // Per-MTw orientation: both MTws, the configured one is the hand, near its calibration pose.
     let last_running = *running.last().unwrap();
@@ -262,30 +264,74 @@ fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_
             .all(|c| c.controller_ran && c.controller_fault.is_empty())
     );
     assert!(running.iter().filter(|c| c.imu_valid).count() as f64 > 0.95 * n);
+    // Reach (eqs. 18–20): the pose error to the hand falls to the tolerance, held for the
+    // 0.5 s dwell; then grasp (the emulated Hand closes on its 3 cm object: success) and place.
+    let params = controllers::handover::HandoverParams::default();
     let e0 = running[0].position_error_norm;
-    let e_end = last_running.position_error_norm;
     let max_sigma = running.iter().map(|c| c.sigma_norm).fold(0.0, f64::max);
-    let phases: Vec<&str> = running.iter().map(|c| c.phase.as_str()).collect();
+    let mut transitions = Vec::new();
+    for w in running.windows(2) {
+        if w[1].phase != w[0].phase {
+            transitions.push((w[1].phase.as_str(), w[1].cycle));
+        }
+    }
+    let grasp_at = transitions
+        .iter()
+        .find(|t| t.0 == "grasp")
+        .map(|t| t.1)
+        .expect("the reach completed: a grasp");
+    let at = |cycle: u64| running.iter().find(|c| c.cycle == cycle).unwrap();
+    let grasp = at(grasp_at);
+    let reach: Vec<&&pb::HandoverCycle> = running.iter().filter(|c| c.cycle < grasp_at).collect();
+    let mid = reach[reach.len() / 2];
+    let place_at = transitions
+        .iter()
+        .find(|t| t.0 == "place")
+        .map(|t| t.1)
+        .expect("the grasp succeeded: place");
+    let placing: Vec<&&pb::HandoverCycle> = running
+        .iter()
+        .filter(|c| c.cycle >= place_at && c.phase == "place")
+        .collect();
+    let place_end = placing.last().unwrap();
     println!(
-        "pose error {e0:.4} m → {e_end:.4} m (orientation {:.4} → {:.4} rad), max ‖σ‖ {max_sigma:.4}, ρ̂ {:.4}, final phase {}, gripper requests {}",
-        running[0].orientation_error_norm,
-        last_running.orientation_error_norm,
-        last_running.rho_hat,
-        last_running.phase,
+        "transitions {transitions:?}; position error {e0:.4} m → {:.4} m (mid-reach) → {:.4} m at the grasp (orientation {:.4} rad), max ‖σ‖ {max_sigma:.4}; placing: ‖q − q_place‖ {:.4} → {:.4} rad",
+        mid.position_error_norm,
+        grasp.position_error_norm,
+        grasp.orientation_error_norm,
+        placing[0].joint_error_norm,
+        place_end.joint_error_norm,
+    );
+    assert!(mid.position_error_norm < 0.5 * e0, "approaching the hand");
+    assert!(grasp.position_error_norm <= params.position_tolerance);
+    assert!(grasp.orientation_error_norm <= params.orientation_tolerance);
+    assert_eq!(grasp.gripper_request, "grasp");
+    assert_eq!(grasp.gripper_seq, 1);
+    assert!(
         running
             .iter()
             .filter(|c| !c.gripper_request.is_empty())
             .count()
+            == 1,
+        "one gripper command"
+    );
+    let success = at(place_at);
+    assert_eq!(
+        (
+            success.gripper_feedback_seq,
+            success.gripper_result.as_str()
+        ),
+        (1, "success"),
+        "the Hand's result came back through the slot"
     );
     assert!(
-        e_end < 0.3 * e0,
-        "the end-effector approached the hand: {e0} m → {e_end} m"
+        place_end.joint_error_norm < 0.5 * placing[0].joint_error_norm,
+        "moving toward q_place"
     );
     assert!(
         max_sigma.is_finite() && max_sigma < 1.0,
         "‖σ‖ bounded: {max_sigma}"
     );
-    assert!(phases.contains(&"reach"));
     inspect_and_replay(&capture, &cycles, events.len());
     assert_eq!(events.len(), 1, "{events:?}");
     assert_eq!(events[0].reason, "end_of_run");
