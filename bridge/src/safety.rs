@@ -984,4 +984,147 @@ mod tests {
         assert!(s.is_stopped());
         assert_eq!(s.mode(), Mode::Stopped { reason });
     }
+
+    fn franka() -> FrankaSupervisor {
+        FrankaSupervisor::new(FrankaLimits::from_config(
+            &crate::config::SafetyConfig::default(),
+        ))
+    }
+
+    fn franka_good() -> FrankaInputs {
+        FrankaInputs {
+            operator_stop: false,
+            end_of_run: false,
+            robot_error: false,
+            state_gap: 1,
+            imu_age_ns: Some(10 * MS),
+            q: drivers::franka::physics::Q_READY,
+            dq: [0.0; 7],
+        }
+    }
+
+    fn franka_trigger(mutate: impl Fn(&mut FrankaInputs)) -> Option<StopReason> {
+        let mut i = franka_good();
+        mutate(&mut i);
+        franka().check_inputs(&i)
+    }
+
+    #[test]
+    fn franka_checks_state_gap_imu_ages_limits_and_errors() {
+        assert_eq!(franka_trigger(|_| {}), None);
+        // Robot state: 3 cycles (default budget) pass, 4 do not.
+        assert_eq!(franka_trigger(|i| i.state_gap = 3), None);
+        assert!(matches!(
+            franka_trigger(|i| i.state_gap = 4),
+            Some(StopReason::StaleInput { input: Input::RobotState, age_ns, budget_ns })
+                if age_ns == 4 * MS && budget_ns == 3 * MS
+        ));
+        // Hand orientation: held (not stopped) between 100 ms and 1 s, stopped beyond.
+        let s = franka();
+        assert!(!s.imu_hold(Some(100 * MS)));
+        assert!(s.imu_hold(Some(101 * MS)));
+        assert!(s.imu_hold(None));
+        assert_eq!(franka_trigger(|i| i.imu_age_ns = Some(1_000 * MS)), None);
+        assert!(matches!(
+            franka_trigger(|i| i.imu_age_ns = Some(1_001 * MS)),
+            Some(StopReason::StaleInput {
+                input: Input::HandOrientation,
+                budget_ns,
+                ..
+            }) if budget_ns == 1_000 * MS
+        ));
+        assert!(matches!(
+            franka_trigger(|i| i.imu_age_ns = None),
+            Some(StopReason::StaleInput {
+                input: Input::HandOrientation,
+                age_ns: u64::MAX,
+                ..
+            })
+        ));
+        assert_eq!(
+            franka_trigger(|i| i.robot_error = true),
+            Some(StopReason::RobotError)
+        );
+        assert!(matches!(
+            franka_trigger(|i| i.q[3] = -0.1),
+            Some(StopReason::JointPosition { joint: 3, .. })
+        ));
+        assert!(matches!(
+            franka_trigger(|i| i.dq[4] = 2.5),
+            Some(StopReason::JointVelocity { joint: 4, .. })
+        ));
+        assert!(matches!(
+            franka_trigger(|i| i.dq[0] = f64::NAN),
+            Some(StopReason::NonFinite {
+                signal: Signal::JointVelocity,
+                index: 0
+            })
+        ));
+        assert_eq!(
+            franka_trigger(|i| i.operator_stop = true),
+            Some(StopReason::OperatorStop)
+        );
+        // Commands: torque limits and NaN.
+        let mut c = [0.0; 7];
+        c[5] = 12.5;
+        assert!(matches!(
+            s.check_command(&c),
+            Some(StopReason::CommandTorque { joint: 5, .. })
+        ));
+        c[5] = f64::INFINITY;
+        assert!(matches!(
+            s.check_command(&c),
+            Some(StopReason::NonFinite {
+                signal: Signal::Torque,
+                index: 5
+            })
+        ));
+    }
+
+    #[test]
+    fn franka_torques_are_rate_limited_and_a_stop_damps_then_finishes() {
+        let mut s = franka();
+        // A 5 N·m step is spread over 5 cycles of at most 1 N·m (1000 N·m/s at 1 kHz).
+        let target = [5.0, -5.0, 0.5, 0.0, 0.0, 0.0, 0.0];
+        let d = s.decide(0, None, Some(&target), &[0.0; 7]);
+        assert_eq!(d.tau[0], 1.0);
+        assert_eq!(d.tau[1], -1.0);
+        assert_eq!(d.tau[2], 0.5);
+        assert!(!d.finish);
+        for k in 1..5 {
+            s.decide(k * MS, None, Some(&target), &[0.0; 7]);
+        }
+        let d = s.decide(5 * MS, None, Some(&target), &[0.0; 7]);
+        assert_eq!(d.tau, target);
+        // A fault: damping τ = −K_d q̇, approached within the rate limit from the last torque.
+        let dq = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let d = s.decide(6 * MS, Some(StopReason::OperatorStop), Some(&target), &dq);
+        assert_eq!(d.triggered, Some(StopReason::OperatorStop));
+        assert!(!d.finish);
+        assert_eq!(d.tau[0], 4.0, "rate-limited from 5 toward −3");
+        assert_eq!(d.tau[1], -4.0);
+        let mut last = d.tau;
+        for k in 7..20 {
+            // The controller's command is ignored once stopping.
+            let d = s.decide(k * MS, None, Some(&target), &dq);
+            assert!(d.triggered.is_none());
+            for j in 0..7 {
+                assert!((d.tau[j] - last[j]).abs() <= 1.0 + 1e-12);
+            }
+            last = d.tau;
+        }
+        assert_eq!(last[0], -3.0, "reached −K_d q̇ = −10 × 0.3");
+        assert_eq!(last[1], 0.0);
+        assert!(matches!(s.mode(), FrankaMode::Damping { .. }));
+        // At rest: finish; latched.
+        let d = s.decide(20 * MS, None, None, &[0.01; 7]);
+        assert!(d.finish);
+        assert!(s.is_finished());
+        assert!(s.decide(21 * MS, None, Some(&target), &[0.0; 7]).finish);
+        // Still moving: the stop times out after 2 s.
+        let mut s = franka();
+        s.decide(0, Some(StopReason::EndOfRun), None, &[0.5; 7]);
+        assert!(!s.decide(1_999 * MS, None, None, &[0.5; 7]).finish);
+        assert!(s.decide(2_000 * MS, None, None, &[0.5; 7]).finish);
+    }
 }
