@@ -55,7 +55,7 @@ enum Command {
     /// Man-in-the-middle recorder of a serial line: forwards a real port to a pty and writes
     /// both directions into an MCAP capture.
     CaptureSerial(bridge::capture_serial::CaptureSerialArgs),
-    /// Run a controller closed loop on real hardware or emulators (paper B transport on Sawyer).
+    /// Run a controller closed loop on real hardware or emulators (paper B transport on Sawyer, paper A handover on Franka).
     Run {
         /// The configuration file (TOML), e.g. configs/transport-sawyer-emulated.toml.
         #[arg(long)]

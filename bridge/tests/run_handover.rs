@@ -10,6 +10,8 @@
 //! 2. The station goes silent mid-run: the handover HOLDS its reference (q* frozen) for as long
 //!    as the hand orientation is between 100 ms and 1 s old, then safe-stops: joint damping
 //!    within the torque-rate limit, motion finished, robot idle, exit code 3.
+//! 3. The robot's state stream stalls (15 states lost): safe stop on the state budget, damping,
+//!    finish, idle, no reflex.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -18,6 +20,7 @@ use std::time::Duration;
 use bridge::capture::pb;
 use bridge::run::{RunOptions, RunReport, run};
 use bridge::safety::{Input, StopReason};
+use drivers::franka::faults::FaultConfig;
 use drivers::franka::gripper_server::GripperServerConfig;
 use drivers::franka::gripper_sim::HandConfig;
 use drivers::franka::{Client, ClientConfig, Emulator, EmulatorConfig, EmulatorHandle};
@@ -38,8 +41,9 @@ fn start_station(io: &tokio::runtime::Runtime) -> StationEmulator {
     StationEmulator::spawn(StationEmulatorConfig::with_mtws(2), sources, None).unwrap()
 }
 
-fn start_franka() -> EmulatorHandle {
+fn start_franka(faults: FaultConfig) -> EmulatorHandle {
     Emulator::start(EmulatorConfig {
+        faults,
         port: 0,
         gripper: Some(GripperServerConfig {
             port: 0,
@@ -54,7 +58,11 @@ fn start_franka() -> EmulatorHandle {
     .unwrap()
 }
 
-fn config(franka: &EmulatorHandle, station: &StationEmulator) -> bridge::config::LoadedConfig {
+fn config(
+    franka: &EmulatorHandle,
+    station: &StationEmulator,
+    robot_state_max_age_cycles: f64,
+) -> bridge::config::LoadedConfig {
     let text = format!(
         r#"
 [robot.franka]
@@ -75,7 +83,7 @@ calibration_samples = 20
 # The shipped configs keep 3 robot cycles; this VM (2 cores shared with other builds) sometimes
 # delays the unpinned, non-FIFO RT thread by several ms, so the test allows 15 (below the
 # robot's own 20-missed-commands reflex). The check itself is exercised in safety.rs.
-robot_state_max_age_cycles = 15.0
+robot_state_max_age_cycles = {robot_state_max_age_cycles}
 imu_max_age_ms = 100.0
 imu_stop_age_ms = 1000.0
 
@@ -152,7 +160,12 @@ fn print_report(what: &str, r: &RunReport) {
 }
 
 /// Checks of every capture: counts, continuity, the damping stop and the finish.
-fn check_common(report: &RunReport, cycles: &[pb::HandoverCycle], stop_torque_step: f64) {
+fn check_common(
+    report: &RunReport,
+    cycles: &[pb::HandoverCycle],
+    stop_torque_step: f64,
+    max_lost: u64,
+) {
     assert_eq!(cycles.len() as u64, report.cycles, "every cycle captured");
     assert_eq!(report.captured_cycles, report.cycles);
     assert_eq!(report.ring_drops, 0);
@@ -165,8 +178,8 @@ fn check_common(report: &RunReport, cycles: &[pb::HandoverCycle], stop_torque_st
     let span = cycles.last().unwrap().message_id - cycles[0].message_id + 1;
     assert_eq!(span, report.cycles + lost);
     assert!(
-        lost * 100 <= span,
-        "at most 1 % of the robot's states missed: {lost} of {span}"
+        lost <= max_lost,
+        "at most {max_lost} of the robot's states missed: {lost} of {span}"
     );
     // The stop: damping from the first non-running cycle, each step within the rate limit,
     // the last cycle carries the finish flag.
@@ -204,19 +217,19 @@ fn check_common(report: &RunReport, cycles: &[pb::HandoverCycle], stop_torque_st
 }
 
 #[test]
-fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_station() {
+fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
     let io = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
         .build()
         .unwrap();
-    let franka = start_franka();
+    let franka = start_franka(FaultConfig::default());
     let dir = std::env::temp_dir().join(format!("bridge-run-handover-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
 
     // ---- 1. A planned 4 s run.
     let station = start_station(&io);
-    let loaded = config(&franka, &station);
+    let loaded = config(&franka, &station, 15.0);
     let capture = dir.join("run.mcap");
     let opts = RunOptions {
         seconds: Some(9.0),
@@ -230,7 +243,7 @@ fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_
     assert_eq!(report.stop_reason, Some(StopReason::EndOfRun));
     assert_eq!(report.exit_code(), 0);
     let (cycles, events, timing) = read_capture(&capture);
-    check_common(&report, &cycles, 1.0);
+    check_common(&report, &cycles, 1.0, 20);
     assert!(timing >= 2);
     let running: Vec<&pb::HandoverCycle> = cycles
         .iter()
@@ -343,7 +356,7 @@ fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_
 
     // ---- 2. The station goes silent mid-run.
     let station = start_station(&io);
-    let loaded = config(&franka, &station);
+    let loaded = config(&franka, &station, 15.0);
     let capture = dir.join("stale.mcap");
     let stop = Arc::new(AtomicBool::new(false));
     let opts = RunOptions {
@@ -391,7 +404,7 @@ fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_
     assert_eq!(budget_ns, 1_000_000_000);
     assert_eq!(report.exit_code(), 3);
     let (cycles, events, _) = read_capture(&capture);
-    check_common(&report, &cycles, 1.0);
+    check_common(&report, &cycles, 1.0, 20);
     // First the hold, then the stop.
     let reasons: Vec<&str> = events.iter().map(|e| e.reason.as_str()).collect();
     assert_eq!(reasons, ["imu_stale_hold", "stale_input"], "{events:?}");
@@ -415,6 +428,57 @@ fn handover_closed_loop_tracks_the_hand_then_holds_and_stops_safely_on_a_silent_
     );
     assert_eq!(franka.stats.reflexes.load(Ordering::Relaxed), 0);
     assert_eq!(franka.stats.motions_finished.load(Ordering::Relaxed), 2);
+    assert_eq!(robot_mode_after(&franka), RobotMode::Idle);
+
+    // ---- 3. The robot's state stream stalls for 15 ms (15 states lost): beyond the state
+    // budget (8 cycles here), below the robot's own 20-missed-commands reflex.
+    let franka = start_franka(FaultConfig {
+        stall_after_ms: 1500,
+        stall_ms: 15,
+        only_in_motion: true,
+        ..FaultConfig::default()
+    });
+    let station = start_station(&io);
+    let loaded = config(&franka, &station, 8.0);
+    let capture = dir.join("stall.mcap");
+    let opts = RunOptions {
+        seconds: Some(10.0),
+        handle_signals: false,
+        capture_path: Some(capture.clone()),
+        command_line: "test".into(),
+        ..RunOptions::default()
+    };
+    let report = run(&loaded, opts).unwrap();
+    print_report("stalled robot", &report);
+    let Some(StopReason::StaleInput {
+        input: Input::RobotState,
+        age_ns,
+        budget_ns,
+    }) = report.stop_reason
+    else {
+        panic!(
+            "expected a stale robot-state stop, got {:?}",
+            report.stop_reason
+        );
+    };
+    assert_eq!(budget_ns, 8_000_000);
+    assert!(age_ns >= 9_000_000, "{age_ns}");
+    assert_eq!(report.exit_code(), 3);
+    let (cycles, events, _) = read_capture(&capture);
+    check_common(&report, &cycles, 1.0, 40);
+    let first_stop = cycles
+        .iter()
+        .position(|c| c.supervisor != "running")
+        .unwrap();
+    assert!(cycles[first_stop].state_gap > 8);
+    assert!(
+        (1300..=1600).contains(&first_stop),
+        "stopped at the stall, 1.5 s into the motion: cycle {first_stop}"
+    );
+    assert_eq!(events.len(), 1);
+    assert_eq!(events[0].reason, "stale_input");
+    assert_eq!(franka.stats.reflexes.load(Ordering::Relaxed), 0);
+    assert_eq!(franka.stats.motions_finished.load(Ordering::Relaxed), 1);
     assert_eq!(robot_mode_after(&franka), RobotMode::Idle);
     let _ = std::fs::remove_dir_all(&dir);
 }

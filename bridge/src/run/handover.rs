@@ -319,12 +319,20 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
     let limits = FrankaLimits::from_config(&cfg.safety);
     let controller = HandoverController::new(params.clone());
     let seconds = opts.seconds;
+    let udp_timeout_ns = (f.udp_timeout_ms * 1e6) as u64;
     let (setup_tx, setup_rx) = std::sync::mpsc::channel();
     let rt_thread = crate::rt::spawn("bridge-rt", cfg.rt_config(), move |setup| {
         let _ = setup_tx.send(setup);
         let mut lp = HandoverLoop::new(controller, FrankaSupervisor::new(limits), None);
         let mut stop_at = None;
-        let finish = run_motion(&mut client, &mut lp, &mut io, seconds, &mut stop_at);
+        let finish = run_motion(
+            &mut client,
+            &mut lp,
+            &mut io,
+            seconds,
+            udp_timeout_ns,
+            &mut stop_at,
+        );
         RtEnd {
             cycles: lp.cycles(),
             timing: lp.stats().summary(),
@@ -420,6 +428,7 @@ fn run_motion(
     lp: &mut HandoverLoop,
     io: &mut HandoverIo,
     seconds: Option<f64>,
+    udp_timeout_ns: u64,
     stop_at: &mut Option<u64>,
 ) -> Result<(), String> {
     let mut tc = client
@@ -435,10 +444,11 @@ fn run_motion(
                 let code = tc.state().robot_mode.code();
                 let reason = match &e {
                     ClientError::MotionAborted { .. } => StopReason::RobotReflex { code },
+                    // No state within the UDP timeout (or the socket failed).
                     _ => StopReason::StaleInput {
                         input: crate::safety::Input::RobotState,
-                        age_ns: u64::MAX,
-                        budget_ns: super::handover_cycle::FRANKA_PERIOD_NS,
+                        age_ns: udp_timeout_ns,
+                        budget_ns: udp_timeout_ns,
                     },
                 };
                 lp.robot_stopped(io, reason, monotonic_ns());
