@@ -1108,8 +1108,8 @@ mod tests {
             // The controller's command is ignored once stopping.
             let d = s.decide(k * MS, None, Some(&target), &dq);
             assert!(d.triggered.is_none());
-            for j in 0..7 {
-                assert!((d.tau[j] - last[j]).abs() <= 1.0 + 1e-12);
+            for (now, before) in d.tau.iter().zip(&last) {
+                assert!((now - before).abs() <= 1.0 + 1e-12);
             }
             last = d.tau;
         }
