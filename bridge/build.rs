@@ -23,9 +23,16 @@ fn main() {
     files.sort();
     let fds = protox::compile(&files, ["proto"]).expect("compile capture .proto files");
     let out = PathBuf::from(std::env::var("OUT_DIR").expect("OUT_DIR"));
+    // The set embedded in every MCAP schema record (twice per schema: in the data and in the
+    // summary) carries no source info (comments, spans): it is most of its size and readers
+    // only need the types.
+    let mut embedded = fds.clone();
+    for f in &mut embedded.file {
+        f.source_code_info = None;
+    }
     std::fs::write(
         out.join("capture_descriptors.bin"),
-        prost::Message::encode_to_vec(&fds),
+        prost::Message::encode_to_vec(&embedded),
     )
     .expect("write descriptor set");
     prost_build::Config::new()
