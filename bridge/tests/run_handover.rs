@@ -539,3 +539,112 @@ fn shipped_handover_configs_load_and_bad_fields_are_named() {
     let e = err("port = \"/tmp/hrc-mtw-station\"", "");
     assert!(e.reason.contains("port"), "{e}");
 }
+
+/// The hold is a hold, not a stop: while the hand orientation is older than 100 ms the
+/// reference `q*` stays put even as the arm moves, and with fresh samples the reach resumes.
+#[test]
+fn stale_hand_orientation_holds_the_reference_and_fresh_samples_resume_the_reach() {
+    use bridge::rt::{latest_value, log_ring};
+    use bridge::run::handover_cycle::{
+        GripperCommand, HandSample, HandoverIo, HandoverLoop, MtwOrientation,
+    };
+    use bridge::safety::{FrankaLimits, FrankaSupervisor};
+    use controllers::handover::{GripperFeedback, HandoverController, HandoverParams};
+    use protocol::fci::{ControllerMode, RobotState};
+
+    let (mut hand_w, hand_r) = latest_value::<HandSample>();
+    let (gcmd_w, _gcmd_r) = latest_value::<GripperCommand>();
+    let (_gres_w, gres_r) = latest_value::<GripperFeedback>();
+    let (log_w, mut log_r) = log_ring(16);
+    let mut io = HandoverIo {
+        hand: hand_r,
+        gripper_command: gcmd_w,
+        gripper_ready: Arc::new(tokio::sync::Notify::new()),
+        gripper_result: gres_r,
+        log: log_w,
+        operator_stop: Arc::new(AtomicBool::new(false)),
+    };
+    let mut lp = HandoverLoop::new(
+        HandoverController::new(HandoverParams::default()),
+        FrankaSupervisor::new(FrankaLimits::from_config(
+            &bridge::config::SafetyConfig::default(),
+        )),
+        None,
+    );
+    let mut state = RobotState {
+        q: drivers::franka::physics::Q_READY,
+        robot_mode: RobotMode::Move,
+        controller_mode: ControllerMode::ExternalController,
+        ..RobotState::default()
+    };
+    let sample = |t_ns| {
+        let m = MtwOrientation {
+            device_id: HAND_MTW,
+            t_ns,
+            euler_rad: [0.05, 0.0, 0.1],
+            ..MtwOrientation::default()
+        };
+        let mut s = HandSample {
+            hand: m,
+            count: 1,
+            ..HandSample::default()
+        };
+        s.mtws[0] = m;
+        s
+    };
+    let ms = 1_000_000u64;
+    let mut t = 1_000 * ms;
+    let mut step = |lp: &mut HandoverLoop, state: &mut RobotState, t: u64| {
+        state.message_id += 1;
+        let out = lp.step(&mut io, state, t);
+        let r = log_r.pop().unwrap();
+        // The emulator's decoupled joints (gravity compensated by the robot), 1 ms.
+        const INERTIA: [f64; 7] = [0.53, 1.55, 0.98, 0.96, 0.2, 0.2, 0.05];
+        for (j, inertia) in INERTIA.iter().enumerate() {
+            state.dq[j] += (out.tau[j] - 0.5 * state.dq[j]) / inertia * 1e-3;
+            state.q[j] += state.dq[j] * 1e-3;
+        }
+        (r.imu_hold, r.output.unwrap().diagnostics.q_ref, r.mode)
+    };
+    // Following: fresh samples every cycle.
+    let mut last_ref = None;
+    for _ in 0..50 {
+        t += ms;
+        hand_w.publish(t, sample(t));
+        let (hold, q_ref, _) = step(&mut lp, &mut state, t);
+        assert!(!hold);
+        last_ref = Some(q_ref);
+    }
+    // Stale: no sample for 300 ms while the arm moves on; the reference stays.
+    let stale_from = t;
+    let mut held_ref = None;
+    while t < stale_from + 300 * ms {
+        t += ms;
+        let (hold, q_ref, mode) = step(&mut lp, &mut state, t);
+        assert!(
+            matches!(mode, bridge::safety::FrankaMode::Running),
+            "a hold, not a stop"
+        );
+        // Older than the controller's imu_max_age (50 ms) the sample is no longer used, and
+        // older than safety.imu_max_age_ms (100 ms) the bridge holds explicitly.
+        assert_eq!(hold, t - stale_from > 100 * ms);
+        if t - stale_from > 50 * ms {
+            let h = *held_ref.get_or_insert(q_ref);
+            assert_eq!(q_ref, h, "q* held");
+        } else {
+            assert_ne!(
+                Some(q_ref),
+                last_ref,
+                "q* still follows the (valid) last sample"
+            );
+            last_ref = Some(q_ref);
+        }
+    }
+    // Fresh again: the reach resumes from the arm's new configuration.
+    t += ms;
+    hand_w.publish(t, sample(t));
+    let (hold, q_ref, _) = step(&mut lp, &mut state, t);
+    assert!(!hold);
+    assert_ne!(Some(q_ref), held_ref, "q* follows the hand again");
+    assert_eq!(lp.stop_reason(), None);
+}
