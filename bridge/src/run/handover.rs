@@ -38,12 +38,10 @@ use super::handover_cycle::{
     GripperCommand, HandSample, HandoverIo, HandoverLoop, MAX_MTWS, MtwOrientation,
 };
 use super::handover_record::run_handover_recorder;
-use super::record::RecorderOptions;
 use super::{
-    RING_CAPACITY, RunOptions, RunReport, avoid_core, capture_file, install_signal_handler,
-    wall_now_ns,
+    RING_CAPACITY, RunOptions, RunReport, avoid_core, install_signal_handler, io_runtime,
+    start_capture,
 };
-use crate::capture::{Capture, CaptureOptions, pb, wall_time};
 use crate::config::{Config, FrankaConfig, LoadedConfig, MtwConfig};
 use crate::rt::{SlotReader, SlotWriter, latest_value, log_ring, monotonic_ns};
 use crate::safety::{FrankaLimits, FrankaSupervisor, StopReason};
@@ -238,13 +236,7 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
         bail!("the handover needs [robot.franka], [controller.handover] and [sensors.mtw]");
     };
     let rt_cpu = cfg.realtime.cpu;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("bridge-io")
-        .on_thread_start(move || avoid_core(rt_cpu))
-        .enable_all()
-        .build()
-        .context("starting the tokio runtime")?;
+    let runtime = io_runtime(rt_cpu)?;
 
     // The hand orientation, calibrated before anything moves.
     let (hand_w, hand_r) = latest_value::<HandSample>();
@@ -346,36 +338,12 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
     let setup = setup_rx
         .recv()
         .context("the RT thread ended before reporting its set-up")?;
-    let refusals = setup.refusals();
-    for r in &refusals {
-        tracing::warn!("REAL-TIME NOT GRANTED: {r}");
-        eprintln!("WARNING: real-time not granted: {r}");
-    }
-
-    let capture_path = capture_file(cfg, &opts)?;
-    let run_info = pb::RunInfo {
-        wall_time: Some(wall_time(wall_now_ns())),
-        software_version: env!("CARGO_PKG_VERSION").to_owned(),
-        config_toml: loaded.text.clone(),
-        config_path: loaded.path.clone(),
-        realtime_granted: setup.fully_granted(),
-        realtime_refusals: refusals.clone(),
-        command_line: opts.command_line.clone(),
-    };
-    let capture = Capture::create(
-        &capture_path,
-        &CaptureOptions {
-            compress: cfg.capture.compress,
-            ..CaptureOptions::default()
-        },
-        &run_info,
+    let (refusals, capture_path, capture, rec_opts) = start_capture(
+        loaded,
+        &opts,
+        &setup,
+        super::handover_cycle::FRANKA_PERIOD_NS,
     )?;
-    let rec_opts = RecorderOptions {
-        channels: cfg.capture.channels.clone(),
-        timing_every: Duration::from_secs_f64(cfg.capture.timing_every_s),
-        wall_offset_ns: wall_now_ns() as i128 - monotonic_ns() as i128,
-        period_ns: super::handover_cycle::FRANKA_PERIOD_NS,
-    };
     let hold_ms = cfg.safety.imu_max_age_ms;
     let recorder = std::thread::Builder::new()
         .name("bridge-capture".into())

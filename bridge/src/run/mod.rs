@@ -1,4 +1,5 @@
-//! `bridge run`: paper B's cooperative transport on a Sawyer, closed loop.
+//! `bridge run`: paper B's cooperative transport on a Sawyer, closed loop (this module), or
+//! paper A's handover on a Franka ([`handover`], chosen by `[robot.franka]`).
 //!
 //! Threads (DESIGN.md "Threads and time"):
 //! - a tokio runtime runs the Net F/T driver and the Sawyer client; each publishes its newest
@@ -201,6 +202,58 @@ pub(crate) fn capture_file(cfg: &Config, opts: &RunOptions) -> Result<PathBuf> {
     Ok(path)
 }
 
+/// The runtime of the driver tasks, kept off the RT core.
+pub(crate) fn io_runtime(rt_cpu: Option<usize>) -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("bridge-io")
+        .on_thread_start(move || avoid_core(rt_cpu))
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")
+}
+
+/// Warns about what the OS refused the RT thread, then opens the capture (RunInfo first) and
+/// the recorder options for a loop of period `period_ns`. Returns the refusals too.
+pub(crate) fn start_capture(
+    loaded: &LoadedConfig,
+    opts: &RunOptions,
+    setup: &crate::rt::RtSetup,
+    period_ns: u64,
+) -> Result<(Vec<String>, PathBuf, Capture, record::RecorderOptions)> {
+    let cfg = &loaded.config;
+    let refusals = setup.refusals();
+    for r in &refusals {
+        tracing::warn!("REAL-TIME NOT GRANTED: {r}");
+        eprintln!("WARNING: real-time not granted: {r}");
+    }
+    let capture_path = capture_file(cfg, opts)?;
+    let run_info = pb::RunInfo {
+        wall_time: Some(wall_time(wall_now_ns())),
+        software_version: env!("CARGO_PKG_VERSION").to_owned(),
+        config_toml: loaded.text.clone(),
+        config_path: loaded.path.clone(),
+        realtime_granted: setup.fully_granted(),
+        realtime_refusals: refusals.clone(),
+        command_line: opts.command_line.clone(),
+    };
+    let capture = Capture::create(
+        &capture_path,
+        &CaptureOptions {
+            compress: cfg.capture.compress,
+            ..CaptureOptions::default()
+        },
+        &run_info,
+    )?;
+    let rec_opts = record::RecorderOptions {
+        channels: cfg.capture.channels.clone(),
+        timing_every: Duration::from_secs_f64(cfg.capture.timing_every_s),
+        wall_offset_ns: wall_now_ns() as i128 - monotonic_ns() as i128,
+        period_ns,
+    };
+    Ok((refusals, capture_path, capture, rec_opts))
+}
+
 /// Connected drivers and the tasks that feed the slots.
 struct Devices {
     client: Arc<SawyerClient>,
@@ -364,13 +417,7 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     }
     let period_ns = cfg.period_ns();
     let rt_cpu = cfg.realtime.cpu;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("bridge-io")
-        .on_thread_start(move || avoid_core(rt_cpu))
-        .enable_all()
-        .build()
-        .context("starting the tokio runtime")?;
+    let runtime = io_runtime(rt_cpu)?;
 
     let (netft_w, netft_r) = latest_value::<WrenchSample>();
     let (robot_w, robot_r) = latest_value::<RobotSample>();
@@ -423,36 +470,8 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     let setup = setup_rx
         .recv()
         .context("the RT thread ended before reporting its set-up")?;
-    let refusals = setup.refusals();
-    for r in &refusals {
-        tracing::warn!("REAL-TIME NOT GRANTED: {r}");
-        eprintln!("WARNING: real-time not granted: {r}");
-    }
-
-    let capture_path = capture_file(cfg, &opts)?;
-    let run_info = pb::RunInfo {
-        wall_time: Some(wall_time(wall_now_ns())),
-        software_version: env!("CARGO_PKG_VERSION").to_owned(),
-        config_toml: loaded.text.clone(),
-        config_path: loaded.path.clone(),
-        realtime_granted: setup.fully_granted(),
-        realtime_refusals: refusals.clone(),
-        command_line: opts.command_line.clone(),
-    };
-    let capture = Capture::create(
-        &capture_path,
-        &CaptureOptions {
-            compress: cfg.capture.compress,
-            ..CaptureOptions::default()
-        },
-        &run_info,
-    )?;
-    let rec_opts = record::RecorderOptions {
-        channels: cfg.capture.channels.clone(),
-        timing_every: Duration::from_secs_f64(cfg.capture.timing_every_s),
-        wall_offset_ns: wall_now_ns() as i128 - monotonic_ns() as i128,
-        period_ns,
-    };
+    let (refusals, capture_path, capture, rec_opts) =
+        start_capture(loaded, &opts, &setup, period_ns)?;
     let ramp_s = cfg.safety.ramp_down_s;
     let recorder = std::thread::Builder::new()
         .name("bridge-capture".into())
