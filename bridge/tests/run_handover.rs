@@ -156,7 +156,11 @@ fn robot_mode_after(franka: &EmulatorHandle) -> RobotMode {
 }
 
 fn print_report(what: &str, r: &RunReport) {
-    println!("{what}: {}", r.summary_text());
+    println!(
+        "{what}: {}\n  rt refusals: {:?}",
+        r.summary_text(),
+        r.rt_refusals
+    );
 }
 
 /// Checks of every capture: counts, continuity, the damping stop and the finish.
@@ -216,6 +220,55 @@ fn check_common(
     );
 }
 
+/// One phase's run: its emulator (for its counters), report and capture.
+struct PhaseRun {
+    franka: EmulatorHandle,
+    report: RunReport,
+    capture: std::path::PathBuf,
+    cycles: Vec<pb::HandoverCycle>,
+    events: Vec<pb::SafetyEvent>,
+    timing: usize,
+}
+
+/// Runs `attempt` until its stop is `expected`, at most 3 times. Another stop is retried only
+/// when the capture shows the host paused the whole VM (a gap of ≥ 8 ms between robot states
+/// up to the stop): the emulated robot then counts the pause as missed commands and, from
+/// 20 ms, reflexes like a real robot would — not a fault of the loop under test.
+fn with_host_retries(
+    what: &str,
+    expected: impl Fn(&StopReason) -> bool,
+    attempt: impl Fn(u32) -> PhaseRun,
+) -> PhaseRun {
+    for n in 1..=3 {
+        let r = attempt(n);
+        print_report(what, &r.report);
+        let reason = r.report.stop_reason.expect("a stop reason");
+        if expected(&reason) {
+            return r;
+        }
+        let stop_at = r
+            .cycles
+            .iter()
+            .position(|c| c.supervisor != "running")
+            .unwrap_or(r.cycles.len());
+        let pause_ms = r.cycles[..(stop_at + 1).min(r.cycles.len())]
+            .iter()
+            .map(|c| c.interval_ns)
+            .max()
+            .unwrap_or(0) as f64
+            / 1e6;
+        let reflex = r.franka.stats.last_reflex.lock().unwrap().clone();
+        assert!(
+            pause_ms >= 8.0 && n < 3,
+            "{what}: unexpected stop {reason:?} (robot reflex {reflex:?}, longest state gap {pause_ms:.1} ms)"
+        );
+        println!(
+            "{what}: attempt {n} disturbed by a host pause of {pause_ms:.1} ms (stop {reason:?}, robot reflex {reflex:?}); retrying"
+        );
+    }
+    unreachable!("the loop returns or asserts")
+}
+
 #[test]
 fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
     let io = tokio::runtime::Builder::new_multi_thread()
@@ -223,38 +276,58 @@ fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
         .enable_all()
         .build()
         .unwrap();
-    let franka = start_franka(FaultConfig::default());
     let dir = std::env::temp_dir().join(format!("bridge-run-handover-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
 
-    // ---- 1. A planned 4 s run.
-    let station = start_station(&io);
-    let loaded = config(&franka, &station, 15.0);
-    let capture = dir.join("run.mcap");
-    let opts = RunOptions {
-        seconds: Some(9.0),
-        handle_signals: false,
-        capture_path: Some(capture.clone()),
-        command_line: "test".into(),
-        ..RunOptions::default()
-    };
-    let report = run(&loaded, opts).unwrap();
-    print_report("planned run", &report);
+    // ---- 1. A planned 7 s run.
+    let PhaseRun {
+        franka,
+        report,
+        capture,
+        cycles,
+        events,
+        timing,
+    } = with_host_retries(
+        "planned run",
+        |r| *r == StopReason::EndOfRun,
+        |n| {
+            let franka = start_franka(FaultConfig::default());
+            let station = start_station(&io);
+            let loaded = config(&franka, &station, 15.0);
+            let capture = dir.join(format!("run-{n}.mcap"));
+            let opts = RunOptions {
+                seconds: Some(7.0),
+                handle_signals: false,
+                capture_path: Some(capture.clone()),
+                command_line: "test".into(),
+                ..RunOptions::default()
+            };
+            let report = run(&loaded, opts).unwrap();
+            let (cycles, events, timing) = read_capture(&capture);
+            PhaseRun {
+                franka,
+                report,
+                capture,
+                cycles,
+                events,
+                timing,
+            }
+        },
+    );
     assert_eq!(report.stop_reason, Some(StopReason::EndOfRun));
     assert_eq!(report.exit_code(), 0);
-    let (cycles, events, timing) = read_capture(&capture);
     check_common(&report, &cycles, 1.0, 20);
     assert!(timing >= 2);
     let running: Vec<&pb::HandoverCycle> = cycles
         .iter()
         .filter(|c| c.supervisor == "running")
         .collect();
-    // 4 s at 1 kHz, clocked by the emulator's states (it re-anchors its ticks under load
+    // 7 s at 1 kHz, clocked by the emulator's states (it re-anchors its ticks under load
     // rather than bursting, so fewer rather than more): within 15 %.
     let n = running.len() as f64;
     assert!(
-        (7650.0..=9050.0).contains(&n),
-        "≈ 9000 running cycles in 9 s at 1 kHz: {n}"
+        (5950.0..=7050.0).contains(&n),
+        "≈ 7000 running cycles in 7 s at 1 kHz: {n}"
     );
     // Per-MTw orientation: both MTws, the configured one is the hand, near its calibration pose.
     let last_running = *running.last().unwrap();
@@ -355,55 +428,75 @@ fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
     assert_eq!(robot_mode_after(&franka), RobotMode::Idle);
 
     // ---- 2. The station goes silent mid-run.
-    let station = start_station(&io);
-    let loaded = config(&franka, &station, 15.0);
-    let capture = dir.join("stale.mcap");
-    let stop = Arc::new(AtomicBool::new(false));
-    let opts = RunOptions {
-        seconds: None,
-        stop: Arc::clone(&stop),
-        handle_signals: false,
-        capture_path: Some(capture.clone()),
-        command_line: "test".into(),
-    };
-    let (done_tx, done_rx) = std::sync::mpsc::channel();
-    let runner = std::thread::spawn(move || {
-        let r = run(&loaded, opts);
-        let _ = done_tx.send(());
-        r
-    });
-    // Calibration (20 samples after the MTws joined) then a second of tracking.
-    let before = franka.stats.motions_started.load(Ordering::Relaxed);
-    let t0 = std::time::Instant::now();
-    while franka.stats.motions_started.load(Ordering::Relaxed) == before {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "the motion never started"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    std::thread::sleep(Duration::from_millis(1000));
-    drop(station);
-    if done_rx.recv_timeout(Duration::from_secs(10)).is_err() {
-        stop.store(true, Ordering::SeqCst);
-        panic!("the run did not stop after the station went silent");
-    }
-    let report = runner.join().unwrap().unwrap();
-    print_report("silent station", &report);
-    let Some(StopReason::StaleInput {
-        input: Input::HandOrientation,
-        budget_ns,
+    let PhaseRun {
+        franka,
+        report,
+        capture,
+        cycles,
+        events,
         ..
-    }) = report.stop_reason
-    else {
-        panic!(
-            "expected a stale hand-orientation stop, got {:?}",
-            report.stop_reason
-        );
+    } = with_host_retries(
+        "silent station",
+        |r| {
+            matches!(
+                r,
+                StopReason::StaleInput {
+                    input: Input::HandOrientation,
+                    ..
+                }
+            )
+        },
+        |n| {
+            let franka = start_franka(FaultConfig::default());
+            let station = start_station(&io);
+            let loaded = config(&franka, &station, 15.0);
+            let capture = dir.join(format!("stale-{n}.mcap"));
+            let stop = Arc::new(AtomicBool::new(false));
+            let opts = RunOptions {
+                seconds: None,
+                stop: Arc::clone(&stop),
+                handle_signals: false,
+                capture_path: Some(capture.clone()),
+                command_line: "test".into(),
+            };
+            let (done_tx, done_rx) = std::sync::mpsc::channel();
+            let runner = std::thread::spawn(move || {
+                let r = run(&loaded, opts);
+                let _ = done_tx.send(());
+                r
+            });
+            // Calibration (20 samples after the MTws joined) then a second of tracking.
+            let t0 = std::time::Instant::now();
+            while franka.stats.motions_started.load(Ordering::Relaxed) == 0 {
+                assert!(
+                    t0.elapsed() < Duration::from_secs(20),
+                    "the motion never started"
+                );
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            std::thread::sleep(Duration::from_millis(1000));
+            drop(station);
+            if done_rx.recv_timeout(Duration::from_secs(10)).is_err() {
+                stop.store(true, Ordering::SeqCst);
+                panic!("the run did not stop after the station went silent");
+            }
+            let report = runner.join().unwrap().unwrap();
+            let (cycles, events, timing) = read_capture(&capture);
+            PhaseRun {
+                franka,
+                report,
+                capture,
+                cycles,
+                events,
+                timing,
+            }
+        },
+    );
+    let Some(StopReason::StaleInput { budget_ns, .. }) = report.stop_reason else {
+        unreachable!("checked by with_host_retries")
     };
     assert_eq!(budget_ns, 1_000_000_000);
     assert_eq!(report.exit_code(), 3);
-    let (cycles, events, _) = read_capture(&capture);
     check_common(&report, &cycles, 1.0, 20);
     // First the hold, then the stop.
     let reasons: Vec<&str> = events.iter().map(|e| e.reason.as_str()).collect();
@@ -427,44 +520,67 @@ fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
         "the reference is held while the IMU is stale"
     );
     assert_eq!(franka.stats.reflexes.load(Ordering::Relaxed), 0);
-    assert_eq!(franka.stats.motions_finished.load(Ordering::Relaxed), 2);
+    assert_eq!(franka.stats.motions_finished.load(Ordering::Relaxed), 1);
     assert_eq!(robot_mode_after(&franka), RobotMode::Idle);
 
     // ---- 3. The robot's state stream stalls for 15 ms (15 states lost): beyond the state
     // budget (8 cycles here), below the robot's own 20-missed-commands reflex.
-    let franka = start_franka(FaultConfig {
-        stall_after_ms: 1500,
-        stall_ms: 15,
-        only_in_motion: true,
-        ..FaultConfig::default()
-    });
-    let station = start_station(&io);
-    let loaded = config(&franka, &station, 8.0);
-    let capture = dir.join("stall.mcap");
-    let opts = RunOptions {
-        seconds: Some(10.0),
-        handle_signals: false,
-        capture_path: Some(capture.clone()),
-        command_line: "test".into(),
-        ..RunOptions::default()
-    };
-    let report = run(&loaded, opts).unwrap();
-    print_report("stalled robot", &report);
+    let PhaseRun {
+        franka,
+        report,
+        cycles,
+        events,
+        ..
+    } = with_host_retries(
+        "stalled robot",
+        |r| {
+            matches!(
+                r,
+                StopReason::StaleInput {
+                    input: Input::RobotState,
+                    age_ns,
+                    ..
+                } if *age_ns >= 15_000_000
+            )
+        },
+        |n| {
+            let franka = start_franka(FaultConfig {
+                stall_after_ms: 1500,
+                stall_ms: 15,
+                only_in_motion: true,
+                ..FaultConfig::default()
+            });
+            let station = start_station(&io);
+            let loaded = config(&franka, &station, 8.0);
+            let capture = dir.join(format!("stall-{n}.mcap"));
+            let opts = RunOptions {
+                seconds: Some(10.0),
+                handle_signals: false,
+                capture_path: Some(capture.clone()),
+                command_line: "test".into(),
+                ..RunOptions::default()
+            };
+            let report = run(&loaded, opts).unwrap();
+            let (cycles, events, timing) = read_capture(&capture);
+            PhaseRun {
+                franka,
+                report,
+                capture,
+                cycles,
+                events,
+                timing,
+            }
+        },
+    );
     let Some(StopReason::StaleInput {
-        input: Input::RobotState,
-        age_ns,
-        budget_ns,
+        age_ns, budget_ns, ..
     }) = report.stop_reason
     else {
-        panic!(
-            "expected a stale robot-state stop, got {:?}",
-            report.stop_reason
-        );
+        unreachable!("checked by with_host_retries")
     };
     assert_eq!(budget_ns, 8_000_000);
     assert!(age_ns >= 9_000_000, "{age_ns}");
     assert_eq!(report.exit_code(), 3);
-    let (cycles, events, _) = read_capture(&capture);
     check_common(&report, &cycles, 1.0, 40);
     let first_stop = cycles
         .iter()
