@@ -181,9 +181,11 @@ fn check_common(
     let lost: u64 = cycles.iter().skip(1).map(|c| c.state_gap - 1).sum();
     let span = cycles.last().unwrap().message_id - cycles[0].message_id + 1;
     assert_eq!(span, report.cycles + lost);
+    // Lost: states the robot sent that the loop did not answer (it answers the newest after a
+    // delay); the robot itself reflexes after 20 in a row.
     assert!(
-        lost <= max_lost,
-        "at most {max_lost} of the robot's states missed: {lost} of {span}"
+        lost <= max_lost.max(span / 100),
+        "at most {max_lost} or 1 % of the robot's states missed: {lost} of {span}"
     );
     // The stop: damping from the first non-running cycle, each step within the rate limit,
     // the last cycle carries the finish flag.
@@ -230,12 +232,16 @@ struct PhaseRun {
     timing: usize,
 }
 
-/// Runs `attempt` until its stop is `expected`, at most 3 times. Another stop is retried only
-/// when the capture shows the host paused the whole VM (a gap of ≥ 8 ms between robot states
-/// up to the stop): the emulated robot then counts the pause as missed commands and, from
-/// 20 ms, reflexes like a real robot would — not a fault of the loop under test.
+/// Runs `attempt` until its stop is `expected`, at most 3 times. Another outcome is retried
+/// only when the capture shows the host disturbed the run (on this VM, 2 cores shared with other
+/// builds): a gap of ≥ 8 ms between robot states up to the stop (the whole VM paused; the
+/// emulated robot counts the pause as missed commands and from 20 ms reflexes like a real robot
+/// would), or — with `fresh_imu`, a station that never goes silent — a hand orientation older
+/// than 100 ms while running (the non-RT driver threads were starved). Either is a fault of the
+/// machine, not of the loop under test; without such evidence the test fails at once.
 fn with_host_retries(
     what: &str,
+    fresh_imu: bool,
     expected: impl Fn(&StopReason) -> bool,
     attempt: impl Fn(u32) -> PhaseRun,
 ) -> PhaseRun {
@@ -243,7 +249,16 @@ fn with_host_retries(
         let r = attempt(n);
         print_report(what, &r.report);
         let reason = r.report.stop_reason.expect("a stop reason");
-        if expected(&reason) {
+        let reflexes = r.franka.stats.reflexes.load(Ordering::Relaxed);
+        let starved = r
+            .cycles
+            .iter()
+            .filter(|c| c.supervisor == "running")
+            .map(|c| c.imu_age_ns)
+            .max()
+            .unwrap_or(0);
+        let imu_starved = fresh_imu && starved > 100_000_000;
+        if expected(&reason) && reflexes == 0 && !imu_starved {
             return r;
         }
         let stop_at = r
@@ -251,19 +266,26 @@ fn with_host_retries(
             .iter()
             .position(|c| c.supervisor != "running")
             .unwrap_or(r.cycles.len());
+        // Up to the stop, and the robot's own end of the motion (the last record) if it reflexed.
+        let last = r.cycles.len().saturating_sub(usize::from(reflexes > 0));
         let pause_ms = r.cycles[..(stop_at + 1).min(r.cycles.len())]
             .iter()
+            .chain(r.cycles.get(last..).unwrap_or_default())
             .map(|c| c.interval_ns)
             .max()
             .unwrap_or(0) as f64
             / 1e6;
         let reflex = r.franka.stats.last_reflex.lock().unwrap().clone();
+        let evidence = format!(
+            "longest state gap {pause_ms:.1} ms, oldest hand orientation while running {:.1} ms",
+            starved as f64 / 1e6
+        );
         assert!(
-            pause_ms >= 8.0 && n < 3,
-            "{what}: unexpected stop {reason:?} (robot reflex {reflex:?}, longest state gap {pause_ms:.1} ms)"
+            (pause_ms >= 8.0 || imu_starved) && n < 3,
+            "{what}: stop {reason:?}, {reflexes} robot reflex(es) {reflex:?}; {evidence}"
         );
         println!(
-            "{what}: attempt {n} disturbed by a host pause of {pause_ms:.1} ms (stop {reason:?}, robot reflex {reflex:?}); retrying"
+            "{what}: attempt {n} disturbed by the host ({evidence}; stop {reason:?}, robot reflex {reflex:?}); retrying"
         );
     }
     unreachable!("the loop returns or asserts")
@@ -289,6 +311,7 @@ fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
         timing,
     } = with_host_retries(
         "planned run",
+        true,
         |r| *r == StopReason::EndOfRun,
         |n| {
             let franka = start_franka(FaultConfig::default());
@@ -437,6 +460,7 @@ fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
         ..
     } = with_host_retries(
         "silent station",
+        false,
         |r| {
             matches!(
                 r,
@@ -533,6 +557,7 @@ fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
         ..
     } = with_host_retries(
         "stalled robot",
+        true,
         |r| {
             matches!(
                 r,

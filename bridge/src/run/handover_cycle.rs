@@ -234,19 +234,21 @@ impl HandoverLoop {
         self.end_of_run_ns = Some(end_ns);
     }
 
-    /// Notes a stop the robot made by itself (the motion ended: reflex, user stop) or a lost
-    /// state stream: nothing more can be sent, so no damping; logged like any stop.
+    /// Notes that the robot ended the motion by itself (reflex, user stop) or that its state
+    /// stream was lost: nothing more can be sent, so no damping. Logged as a stop (also when it
+    /// interrupts a damping stop already under way; the first reason stays the run's).
     pub fn robot_stopped(&mut self, io: &mut HandoverIo, reason: StopReason, now_ns: u64) {
-        if self.stop_reason.is_some() {
-            return;
+        if self.stop_reason.is_none() {
+            self.stop_reason = Some(reason);
         }
-        self.stop_reason = Some(reason);
         if let Some(mut r) = self.last_record.take() {
             self.cycle += 1;
             r.cycle = self.cycle;
+            // The time since the last state answered: a stall shows here.
+            r.interval_ns = now_ns.saturating_sub(r.now_ns);
             r.now_ns = now_ns;
             r.output = None;
-            r.finish = true;
+            r.finish = false;
             r.triggered = Some(reason);
             io.log.push(r);
         }
