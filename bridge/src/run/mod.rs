@@ -1,4 +1,5 @@
-//! `bridge run`: paper B's cooperative transport on a Sawyer, closed loop.
+//! `bridge run`: paper B's cooperative transport on a Sawyer, closed loop (this module), or
+//! paper A's handover on a Franka ([`handover`], chosen by `[robot.franka]`).
 //!
 //! Threads (DESIGN.md "Threads and time"):
 //! - a tokio runtime runs the Net F/T driver and the Sawyer client; each publishes its newest
@@ -12,6 +13,10 @@
 //! stop commanding (the robot holds) and end the run; the capture is then finalised.
 
 pub mod cycle;
+pub mod handover;
+pub mod handover_cycle;
+pub mod handover_record;
+pub mod handover_replay;
 pub mod record;
 
 use std::path::{Path, PathBuf};
@@ -135,7 +140,7 @@ impl RunReport {
 
 /// Keeps the calling (non-RT) thread off the RT core, so that drivers and capture never compete
 /// with the loop. Best effort: does nothing when there is no other core or the OS refuses.
-fn avoid_core(rt_cpu: Option<usize>) {
+pub(crate) fn avoid_core(rt_cpu: Option<usize>) {
     let Some(rt_cpu) = rt_cpu else { return };
     let n = std::thread::available_parallelism().map_or(1, |n| n.get());
     if n < 2 || rt_cpu >= libc::CPU_SETSIZE as usize {
@@ -154,13 +159,33 @@ fn avoid_core(rt_cpu: Option<usize>) {
     }
 }
 
-fn wall_now_ns() -> u64 {
+/// Ctrl-C / SIGTERM set `stop` (the RT loop then stops the robot safely).
+pub(crate) fn install_signal_handler(runtime: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
+    runtime.spawn(async move {
+        let term = async {
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(mut s) => {
+                    s.recv().await;
+                }
+                Err(_) => std::future::pending::<()>().await,
+            }
+        };
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {},
+            () = term => {},
+        }
+        eprintln!("stop requested: stopping the robot");
+        stop.store(true, Ordering::SeqCst);
+    });
+}
+
+pub(crate) fn wall_now_ns() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
-fn capture_file(cfg: &Config, opts: &RunOptions) -> Result<PathBuf> {
+pub(crate) fn capture_file(cfg: &Config, opts: &RunOptions) -> Result<PathBuf> {
     let p = opts.capture_path.as_ref().unwrap_or(&cfg.capture.path);
     let is_file = p.extension().is_some_and(|e| e == "mcap");
     let path = if is_file {
@@ -175,6 +200,58 @@ fn capture_file(cfg: &Config, opts: &RunOptions) -> Result<PathBuf> {
             .with_context(|| format!("creating capture directory {}", dir.display()))?;
     }
     Ok(path)
+}
+
+/// The runtime of the driver tasks, kept off the RT core.
+pub(crate) fn io_runtime(rt_cpu: Option<usize>) -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("bridge-io")
+        .on_thread_start(move || avoid_core(rt_cpu))
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")
+}
+
+/// Warns about what the OS refused the RT thread, then opens the capture (RunInfo first) and
+/// the recorder options for a loop of period `period_ns`. Returns the refusals too.
+pub(crate) fn start_capture(
+    loaded: &LoadedConfig,
+    opts: &RunOptions,
+    setup: &crate::rt::RtSetup,
+    period_ns: u64,
+) -> Result<(Vec<String>, PathBuf, Capture, record::RecorderOptions)> {
+    let cfg = &loaded.config;
+    let refusals = setup.refusals();
+    for r in &refusals {
+        tracing::warn!("REAL-TIME NOT GRANTED: {r}");
+        eprintln!("WARNING: real-time not granted: {r}");
+    }
+    let capture_path = capture_file(cfg, opts)?;
+    let run_info = pb::RunInfo {
+        wall_time: Some(wall_time(wall_now_ns())),
+        software_version: env!("CARGO_PKG_VERSION").to_owned(),
+        config_toml: loaded.text.clone(),
+        config_path: loaded.path.clone(),
+        realtime_granted: setup.fully_granted(),
+        realtime_refusals: refusals.clone(),
+        command_line: opts.command_line.clone(),
+    };
+    let capture = Capture::create(
+        &capture_path,
+        &CaptureOptions {
+            compress: cfg.capture.compress,
+            ..CaptureOptions::default()
+        },
+        &run_info,
+    )?;
+    let rec_opts = record::RecorderOptions {
+        channels: cfg.capture.channels.clone(),
+        timing_every: Duration::from_secs_f64(cfg.capture.timing_every_s),
+        wall_offset_ns: wall_now_ns() as i128 - monotonic_ns() as i128,
+        period_ns,
+    };
+    Ok((refusals, capture_path, capture, rec_opts))
 }
 
 /// Connected drivers and the tasks that feed the slots.
@@ -326,7 +403,8 @@ async fn connect(
     })
 }
 
-/// Runs the transport experiment described by `loaded` until a stop; see the module docs.
+/// Runs the experiment described by `loaded` until a stop: paper B's transport on a Sawyer
+/// (see the module docs) or paper A's handover on a Franka ([`handover::run_handover`]).
 pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     let cfg = &loaded.config;
     if let Some(s) = opts.seconds
@@ -334,15 +412,12 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     {
         bail!("--seconds must be a positive number, got {s}");
     }
+    if cfg.franka().is_some() {
+        return handover::run_handover(loaded, opts);
+    }
     let period_ns = cfg.period_ns();
     let rt_cpu = cfg.realtime.cpu;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("bridge-io")
-        .on_thread_start(move || avoid_core(rt_cpu))
-        .enable_all()
-        .build()
-        .context("starting the tokio runtime")?;
+    let runtime = io_runtime(rt_cpu)?;
 
     let (netft_w, netft_r) = latest_value::<WrenchSample>();
     let (robot_w, robot_r) = latest_value::<RobotSample>();
@@ -357,23 +432,7 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     ))?;
 
     if opts.handle_signals {
-        let stop = Arc::clone(&opts.stop);
-        runtime.spawn(async move {
-            let term = async {
-                match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                    Ok(mut s) => {
-                        s.recv().await;
-                    }
-                    Err(_) => std::future::pending::<()>().await,
-                }
-            };
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {},
-                () = term => {},
-            }
-            eprintln!("stop requested: ramping down");
-            stop.store(true, Ordering::SeqCst);
-        });
+        install_signal_handler(&runtime, Arc::clone(&opts.stop));
     }
 
     let (log_w, log_r) = log_ring(RING_CAPACITY);
@@ -411,36 +470,8 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     let setup = setup_rx
         .recv()
         .context("the RT thread ended before reporting its set-up")?;
-    let refusals = setup.refusals();
-    for r in &refusals {
-        tracing::warn!("REAL-TIME NOT GRANTED: {r}");
-        eprintln!("WARNING: real-time not granted: {r}");
-    }
-
-    let capture_path = capture_file(cfg, &opts)?;
-    let run_info = pb::RunInfo {
-        wall_time: Some(wall_time(wall_now_ns())),
-        software_version: env!("CARGO_PKG_VERSION").to_owned(),
-        config_toml: loaded.text.clone(),
-        config_path: loaded.path.clone(),
-        realtime_granted: setup.fully_granted(),
-        realtime_refusals: refusals.clone(),
-        command_line: opts.command_line.clone(),
-    };
-    let capture = Capture::create(
-        &capture_path,
-        &CaptureOptions {
-            compress: cfg.capture.compress,
-            ..CaptureOptions::default()
-        },
-        &run_info,
-    )?;
-    let rec_opts = record::RecorderOptions {
-        channels: cfg.capture.channels.clone(),
-        timing_every: Duration::from_secs_f64(cfg.capture.timing_every_s),
-        wall_offset_ns: wall_now_ns() as i128 - monotonic_ns() as i128,
-        period_ns,
-    };
+    let (refusals, capture_path, capture, rec_opts) =
+        start_capture(loaded, &opts, &setup, period_ns)?;
     let ramp_s = cfg.safety.ramp_down_s;
     let recorder = std::thread::Builder::new()
         .name("bridge-capture".into())
