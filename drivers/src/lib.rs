@@ -6,4 +6,5 @@ pub mod franka;
 pub mod netft;
 pub mod netft_can;
 pub mod sawyer;
+pub mod tap;
 pub mod xsens;

@@ -20,6 +20,7 @@ use protocol::fci::{
 
 use super::physics::{JOINTS, Joints};
 use super::rate_limit::{TorqueShaping, first_non_finite};
+use crate::tap::{TapDirection, TapTransport, WireTap, tap_frame};
 
 /// Which research-interface version to speak.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -224,20 +225,34 @@ pub struct Client {
     stats: LoopStats,
     /// Bit i set: state `newest − i` was received (for loss accounting of late arrivals).
     recent: u64,
+    tap: Option<WireTap>,
+    tcp_peer: SocketAddr,
+    udp_peer: Option<SocketAddr>,
 }
 
 impl Client {
     /// Connects to `robot` (`"ip"`, `"ip:port"`, or a socket address; default port 1337),
     /// waits for the first state, and on v10 fetches the robot model (URDF).
     pub fn connect(robot: &str, config: ClientConfig) -> Result<Self, ClientError> {
+        Self::connect_with_tap(robot, config, None)
+    }
+
+    /// [`Client::connect`], copying every TCP message and UDP datagram, both ways, to `tap`.
+    /// The per-cycle cost of a tap is one slot copy per datagram into its preallocated ring
+    /// (no allocation; see [`crate::tap`]).
+    pub fn connect_with_tap(
+        robot: &str,
+        config: ClientConfig,
+        tap: Option<WireTap>,
+    ) -> Result<Self, ClientError> {
         let addr = resolve(robot)?;
         match config.version {
-            VersionChoice::V5 => Self::connect_version(addr, Version::V5, config),
-            VersionChoice::V10 => Self::connect_version(addr, Version::V10, config),
+            VersionChoice::V5 => Self::connect_version(addr, Version::V5, config, tap),
+            VersionChoice::V10 => Self::connect_version(addr, Version::V10, config, tap),
             VersionChoice::Auto => {
-                match Self::connect_version(addr, Version::V10, config.clone()) {
+                match Self::connect_version(addr, Version::V10, config.clone(), tap.clone()) {
                     Err(ClientError::IncompatibleVersion { server: 5, .. }) => {
-                        Self::connect_version(addr, Version::V5, config)
+                        Self::connect_version(addr, Version::V5, config, tap)
                     }
                     other => other,
                 }
@@ -249,6 +264,7 @@ impl Client {
         addr: SocketAddr,
         version: Version,
         config: ClientConfig,
+        tap: Option<WireTap>,
     ) -> Result<Self, ClientError> {
         let tcp = TcpStream::connect_timeout(&addr, config.tcp_timeout)?;
         tcp.set_nodelay(true)?;
@@ -278,6 +294,9 @@ impl Client {
             tx: [0; COMMAND_MAX_SIZE],
             stats: LoopStats::default(),
             recent: 0,
+            tap,
+            tcp_peer: addr,
+            udp_peer: None,
         };
         let id = client.send_raw(&Request::Connect(ConnectRequest {
             version: version.as_u16(),
@@ -351,6 +370,13 @@ impl Client {
         self.next_id = self.next_id.wrapping_add(1);
         let bytes = request.to_vec(self.version, id)?;
         self.tcp.write_all(&bytes)?;
+        tap_frame(
+            self.tap.as_ref(),
+            TapDirection::Tx,
+            TapTransport::Tcp,
+            Some(self.tcp_peer),
+            &bytes,
+        );
         Ok(id)
     }
 
@@ -371,6 +397,13 @@ impl Client {
                 pending.drain(..took);
             }
             while let Some(m) = self.framer.next_message()? {
+                tap_frame(
+                    self.tap.as_ref(),
+                    TapDirection::Rx,
+                    TapTransport::Tcp,
+                    Some(self.tcp_peer),
+                    m.bytes,
+                );
                 let msg = (m.header, m.bytes.to_vec());
                 if msg.0.command_id == command_id {
                     if !pending.is_empty() {
@@ -518,7 +551,10 @@ impl Client {
                 self.udp.recv_from(&mut self.rx).map(|(n, a)| (n, Some(a)))
             };
             match r {
-                Ok((n, None)) => return Ok(Some(n)),
+                Ok((n, None)) => {
+                    self.tap_state(n);
+                    return Ok(Some(n));
+                }
                 Ok((n, Some(from))) => {
                     if from.ip() != self.robot_ip {
                         continue;
@@ -526,6 +562,8 @@ impl Client {
                     // Only the robot's datagrams from now on (and commands go there).
                     self.udp.connect(from)?;
                     self.udp_connected = true;
+                    self.udp_peer = Some(from);
+                    self.tap_state(n);
                     return Ok(Some(n));
                 }
                 Err(e)
@@ -542,6 +580,16 @@ impl Client {
                 Err(e) => return Err(e.into()),
             }
         }
+    }
+
+    fn tap_state(&self, n: usize) {
+        tap_frame(
+            self.tap.as_ref(),
+            TapDirection::Rx,
+            TapTransport::Udp,
+            self.udp_peer,
+            self.rx.get(..n).unwrap_or(&[]),
+        );
     }
 
     /// Decodes `rx[..n]`; keeps it if newer than the current state. Returns true if kept.
@@ -765,9 +813,15 @@ impl TorqueControl<'_> {
             cmd.motion.motion_generation_finished = finished;
         }
         let n = cmd.encode_into(self.client.version, &mut self.client.tx)?;
-        self.client
-            .udp
-            .send(self.client.tx.get(..n).unwrap_or(&[]))?;
+        let datagram = self.client.tx.get(..n).unwrap_or(&[]);
+        self.client.udp.send(datagram)?;
+        tap_frame(
+            self.client.tap.as_ref(),
+            TapDirection::Tx,
+            TapTransport::Udp,
+            self.client.udp_peer,
+            datagram,
+        );
         let latency = self.state_time.elapsed();
         let st = &mut self.client.stats;
         st.commands_sent += 1;

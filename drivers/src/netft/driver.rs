@@ -23,6 +23,7 @@ use tokio::time::Instant;
 
 use super::http::{self, HttpError};
 use super::sim::mono_ns;
+use crate::tap::{TapDirection, TapTransport, WireTap, tap_frame};
 
 /// Where the driver gets the counts-per-unit and units from.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -334,6 +335,14 @@ impl NetFtDriver {
     /// Reads the calibration, optionally sets the rate, binds the RDT socket and starts
     /// streaming (sample count 0).
     pub async fn connect(config: NetFtDriverConfig) -> Result<Self, NetFtDriverError> {
+        Self::connect_with_tap(config, None).await
+    }
+
+    /// [`NetFtDriver::connect`], copying every RDT datagram (requests out, records in) to `tap`.
+    pub async fn connect_with_tap(
+        config: NetFtDriverConfig,
+        tap: Option<WireTap>,
+    ) -> Result<Self, NetFtDriverError> {
         if let Some(rate) = config.rdt_rate_hz {
             set_rdt_rate_http(config.http_addr(), rate, config.request_timeout).await?;
         }
@@ -368,6 +377,7 @@ impl NetFtDriver {
             last_counts: None,
             counters: Arc::clone(&counters),
             tx,
+            tap,
         };
         let task = tokio::spawn(reader.run(control_rx));
         Ok(Self {
@@ -486,17 +496,22 @@ struct Reader {
     last_counts: Option<[i32; 6]>,
     counters: Arc<Counters>,
     tx: watch::Sender<Option<NetFtSample>>,
+    tap: Option<WireTap>,
 }
 
 impl Reader {
     async fn command(&mut self, command: RdtCommand) {
         let (bytes, len) = RdtRequest::new(command, SampleCount::Infinite).to_bytes();
-        if let Err(e) = self
-            .socket
-            .send_to(bytes.get(..len).unwrap_or_default(), self.sensor)
-            .await
-        {
-            tracing::warn!(error = %e, "netft: sending {command:?} failed");
+        let bytes = bytes.get(..len).unwrap_or_default();
+        match self.socket.send_to(bytes, self.sensor).await {
+            Ok(_) => tap_frame(
+                self.tap.as_ref(),
+                TapDirection::Tx,
+                TapTransport::Udp,
+                Some(self.sensor),
+                bytes,
+            ),
+            Err(e) => tracing::warn!(error = %e, "netft: sending {command:?} failed"),
         }
         if command.starts_stream() {
             bump(&self.counters.starts_sent, 1);
@@ -545,7 +560,15 @@ impl Reader {
                             continue;
                         }
                         let now = mono_ns();
-                        match rdt::decode_datagram(buf.get(..n).unwrap_or_default()) {
+                        let datagram = buf.get(..n).unwrap_or_default();
+                        tap_frame(
+                            self.tap.as_ref(),
+                            TapDirection::Rx,
+                            TapTransport::Udp,
+                            Some(from),
+                            datagram,
+                        );
+                        match rdt::decode_datagram(datagram) {
                             Ok(records) => {
                                 let mut any = false;
                                 for rec in records {

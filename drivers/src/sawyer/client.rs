@@ -21,6 +21,7 @@ use super::now_timestamp;
 use super::physics::Joints;
 use super::state::{Button, RobotStatus, Source};
 use crate::netft::sim::mono_ns;
+use crate::tap::{TapDirection, TapTransport, WireTap, tap_frame};
 
 /// Configuration of a Sawyer client.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -173,12 +174,22 @@ pub struct SawyerClient {
     counters: Arc<Counters>,
     stale_after: Duration,
     task: JoinHandle<()>,
+    tap: Option<WireTap>,
 }
 
 impl SawyerClient {
     /// Binds, starts the receiver and sends the configured timeout and rate (which also tells
     /// the robot where to publish).
     pub async fn connect(config: SawyerClientConfig) -> Result<Self, SawyerClientError> {
+        Self::connect_with_tap(config, None).await
+    }
+
+    /// [`SawyerClient::connect`], copying every datagram (requests and commands out, states
+    /// in) to `tap`.
+    pub async fn connect_with_tap(
+        config: SawyerClientConfig,
+        tap: Option<WireTap>,
+    ) -> Result<Self, SawyerClientError> {
         let socket = Arc::new(UdpSocket::bind(config.local).await?);
         let (joint_tx, joint) = watch::channel(None);
         let (status_tx, status) = watch::channel(None);
@@ -195,6 +206,7 @@ impl SawyerClient {
             gate: SequenceGate::default(),
             stale: false,
             have_state: false,
+            tap: tap.clone(),
         };
         let task = tokio::spawn(receiver.run());
         let client = Self {
@@ -207,6 +219,7 @@ impl SawyerClient {
             counters,
             stale_after: config.stale_after,
             task,
+            tap,
         };
         match config.command_timeout_s {
             Some(t) => client.set_command_timeout(t).await?,
@@ -238,6 +251,13 @@ impl SawyerClient {
         };
         let bytes = sawyer::encode_datagram_to_vec(&d)?;
         self.socket.send_to(&bytes, self.robot).await?;
+        tap_frame(
+            self.tap.as_ref(),
+            TapDirection::Tx,
+            TapTransport::Udp,
+            Some(self.robot),
+            &bytes,
+        );
         if is_command {
             bump(&self.counters.commands_sent, 1);
         } else {
@@ -407,6 +427,7 @@ struct Receiver {
     gate: SequenceGate,
     stale: bool,
     have_state: bool,
+    tap: Option<WireTap>,
 }
 
 impl Receiver {
@@ -425,7 +446,15 @@ impl Receiver {
                         bump(&self.counters.foreign, 1);
                         continue;
                     }
-                    match sawyer::decode_datagram(buf.get(..n).unwrap_or_default()) {
+                    let datagram = buf.get(..n).unwrap_or_default();
+                    tap_frame(
+                        self.tap.as_ref(),
+                        TapDirection::Rx,
+                        TapTransport::Udp,
+                        Some(from),
+                        datagram,
+                    );
+                    match sawyer::decode_datagram(datagram) {
                         Ok(d) => {
                             if self.accept(d) {
                                 last_joint = Instant::now();
