@@ -1,6 +1,7 @@
 //! `bridge inspect FILE.mcap`: what a capture holds — channels with message counts, rates and
-//! their largest gap, the RT loop timing of the last `/timing` record, capture drops, safety
-//! events and the run information. A file cut short by a crash is read up to the damage.
+//! their largest gap, the RT loop timing of the last `/timing` record, capture drops, the wire
+//! taps' frame and drop counts (last `/raw/taps` record per device), safety events and the run
+//! information. A file cut short by a crash is read up to the damage.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -74,6 +75,21 @@ pub struct TimingStats {
     pub capture_drops: u64,
 }
 
+/// The last `/raw/taps` counts of one device's wire tap.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct TapView {
+    /// Device, as in `/raw/<device>/<rx|tx>`.
+    pub device: String,
+    /// Frames recorded device → bridge.
+    pub rx_frames: u64,
+    /// Frames recorded bridge → device.
+    pub tx_frames: u64,
+    /// Frames the tap dropped (its ring was full).
+    pub dropped: u64,
+    /// Frames recorded truncated.
+    pub truncated: u64,
+}
+
 /// One safety event.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SafetyEventView {
@@ -117,6 +133,8 @@ pub struct InspectReport {
     pub run_info: Option<RunInfoView>,
     /// The last loop timing, if recorded.
     pub timing: Option<TimingStats>,
+    /// Wire-tap counts per device, by device name.
+    pub taps: Vec<TapView>,
     /// Safety events in order.
     pub safety_events: Vec<SafetyEventView>,
     /// Gaps in the `/transport/cycle` indices (cycles missing from the capture).
@@ -145,6 +163,7 @@ pub fn inspect_bytes(bytes: &[u8]) -> Result<InspectReport> {
     let mut run_info = None;
     let mut timing = None;
     let mut events = Vec::new();
+    let mut taps: BTreeMap<String, TapView> = BTreeMap::new();
     let mut read_error = None;
     let mut messages = 0u64;
     let mut t0: Option<u64> = None;
@@ -190,6 +209,21 @@ pub fn inspect_bytes(bytes: &[u8]) -> Result<InspectReport> {
             "/timing" => match pb::LoopTiming::decode(&m.data[..]) {
                 Ok(l) => timing = Some(l),
                 Err(e) => read_error = Some(decode_err("LoopTiming", e)),
+            },
+            "/raw/taps" => match pb::TapStats::decode(&m.data[..]) {
+                Ok(t) => {
+                    taps.insert(
+                        t.device.clone(),
+                        TapView {
+                            device: t.device,
+                            rx_frames: t.rx_frames,
+                            tx_frames: t.tx_frames,
+                            dropped: t.dropped,
+                            truncated: t.truncated,
+                        },
+                    );
+                }
+                Err(e) => read_error = Some(decode_err("TapStats", e)),
             },
             "/safety" => match pb::SafetyEvent::decode(&m.data[..]) {
                 Ok(s) => events.push((t, s)),
@@ -250,6 +284,7 @@ pub fn inspect_bytes(bytes: &[u8]) -> Result<InspectReport> {
             input_age_us: l.input_age.into(),
             capture_drops: l.capture_drops,
         }),
+        taps: taps.into_values().collect(),
         safety_events: events
             .into_iter()
             .map(|(t, s)| SafetyEventView {
@@ -348,6 +383,16 @@ impl InspectReport {
             }
             None => {
                 let _ = writeln!(s, "\nloop timing: no /timing record");
+            }
+        }
+        if !self.taps.is_empty() {
+            let _ = writeln!(s, "\nwire taps (last /raw/taps):");
+            for t in &self.taps {
+                let _ = writeln!(
+                    s,
+                    "  {:<10} rx {:>8} tx {:>8} dropped {:>6} truncated {:>4}",
+                    t.device, t.rx_frames, t.tx_frames, t.dropped, t.truncated
+                );
             }
         }
         let _ = writeln!(s, "\nsafety events: {}", self.safety_events.len());

@@ -161,6 +161,11 @@ impl Capture {
         self.write(channel, wall_ns_of(frame.wall_time.as_ref()), frame)
     }
 
+    /// Records one frame of a driver's wire tap on `/raw/<device>/<rx|tx>`.
+    pub fn wire_frame(&mut self, device: &str, frame: &drivers::tap::WireFrame) -> Result<()> {
+        self.raw_frame(&raw_frame_of(device, frame))
+    }
+
     /// Records a safety event on `/safety`.
     pub fn safety_event(&mut self, event: &pb::SafetyEvent) -> Result<()> {
         let channel = self.channel::<pb::SafetyEvent>("/safety")?;
@@ -191,4 +196,22 @@ impl Capture {
 fn wall_ns_of(ts: Option<&prost_types::Timestamp>) -> u64 {
     ts.map(|t| (t.seconds.max(0) as u64) * 1_000_000_000 + t.nanos.max(0) as u64)
         .unwrap_or(0)
+}
+
+/// The `RawFrame` record of one tapped frame of `device`.
+pub fn raw_frame_of(device: &str, frame: &drivers::tap::WireFrame) -> pb::RawFrame {
+    use drivers::tap::TapDirection;
+    let direction = match frame.direction {
+        TapDirection::Rx => pb::Direction::Rx,
+        TapDirection::Tx => pb::Direction::Tx,
+    };
+    pb::RawFrame {
+        monotonic_ns: frame.mono_ns,
+        wall_time: Some(wall_time(frame.wall_ns)),
+        device: device.to_owned(),
+        transport: frame.transport.as_str().to_owned(),
+        direction: direction as i32,
+        peer: frame.peer.map(|p| p.to_string()).unwrap_or_default(),
+        data: frame.bytes.clone(),
+    }
 }

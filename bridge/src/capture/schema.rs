@@ -40,7 +40,9 @@ named! {
     pb::RunInfo => "hrc.capture.v1.RunInfo",
     pb::Signals => "hrc.capture.v1.Signals",
     pb::TransportCycle => "hrc.capture.v1.TransportCycle",
+    pb::TapStats => "hrc.capture.v1.TapStats",
     foxglove::FrameTransform => "foxglove.FrameTransform",
+    foxglove::PoseInFrame => "foxglove.PoseInFrame",
 }
 
 /// A protobuf timestamp for a wall-clock time in ns since the Unix epoch.

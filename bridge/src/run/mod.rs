@@ -87,6 +87,8 @@ pub struct RunReport {
     pub ring_drops: u64,
     /// Velocity commands the Sawyer task sent.
     pub commands_sent: u64,
+    /// Raw frames recorded and dropped per device's wire tap.
+    pub taps: Vec<record::TapReport>,
     /// The capture writer's summary.
     pub capture: CaptureSummary,
 }
@@ -125,6 +127,20 @@ impl RunReport {
             self.safety_events,
             self.capture_path.display(),
         );
+        for t in &self.taps {
+            s.push_str(&format!(
+                "\n  raw {}: rx {} tx {} frames, dropped {}{}",
+                t.device,
+                t.rx_frames,
+                t.tx_frames,
+                t.dropped,
+                if t.truncated > 0 {
+                    format!(", truncated {}", t.truncated)
+                } else {
+                    String::new()
+                }
+            ));
+        }
         if !self.rt_refusals.is_empty() {
             s.push_str("\n  REAL-TIME NOT GRANTED: ");
             s.push_str(&self.rt_refusals.join("; "));
@@ -177,6 +193,15 @@ fn capture_file(cfg: &Config, opts: &RunOptions) -> Result<PathBuf> {
     Ok(path)
 }
 
+/// Size of each device's wire-tap ring (bytes; ≈ 30 s of RDT at 1 kHz).
+pub const TAP_BYTES: usize = drivers::tap::DEFAULT_TAP_BYTES;
+
+/// The drivers' ends of the wire taps recorded on `/raw/<device>/<rx|tx>`.
+struct DeviceTaps {
+    netft: drivers::tap::WireTap,
+    sawyer: drivers::tap::WireTap,
+}
+
 /// Connected drivers and the tasks that feed the slots.
 struct Devices {
     client: Arc<SawyerClient>,
@@ -189,6 +214,7 @@ async fn connect(
     robot_slot: crate::rt::SlotWriter<RobotSample>,
     mut command_slot: crate::rt::SlotReader<VelocityCommand>,
     command_ready: Arc<tokio::sync::Notify>,
+    taps: DeviceTaps,
 ) -> Result<Devices> {
     // Both drivers stamp with drivers::netft::mono_ns (its own epoch); the RT thread judges ages
     // with CLOCK_MONOTONIC: translate once.
@@ -203,7 +229,7 @@ async fn connect(
     ncfg.tcp_port = n.tcp_port;
     ncfg.http_port = n.http_port;
     ncfg.rdt_rate_hz = n.rate_hz;
-    let mut netft = NetFtDriver::connect(ncfg)
+    let mut netft = NetFtDriver::connect_with_tap(ncfg, Some(taps.netft))
         .await
         .with_context(|| format!("connecting to the Net F/T at {}", n.address))?;
     tokio::time::timeout(Duration::from_secs(2), netft.next_sample())
@@ -243,7 +269,7 @@ async fn connect(
     scfg.local = s.local;
     scfg.command_timeout_s = Some(s.command_timeout_s);
     scfg.publish_rate_hz = Some(s.joint_state_rate_hz);
-    let mut client = SawyerClient::connect(scfg)
+    let mut client = SawyerClient::connect_with_tap(scfg, Some(taps.sawyer))
         .await
         .with_context(|| format!("connecting to the Sawyer at {}", s.address))?;
     let status = client
@@ -348,12 +374,18 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     let (robot_w, robot_r) = latest_value::<RobotSample>();
     let (command_w, command_r) = latest_value::<VelocityCommand>();
     let command_ready = Arc::new(tokio::sync::Notify::new());
+    let (netft_tap, netft_tap_r) = drivers::tap::wire_tap("netft", TAP_BYTES);
+    let (sawyer_tap, sawyer_tap_r) = drivers::tap::wire_tap("sawyer", TAP_BYTES);
     let devices = runtime.block_on(connect(
         cfg,
         netft_w,
         robot_w,
         command_r,
         Arc::clone(&command_ready),
+        DeviceTaps {
+            netft: netft_tap,
+            sawyer: sawyer_tap,
+        },
     ))?;
 
     if opts.handle_signals {
@@ -446,7 +478,13 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
         .name("bridge-capture".into())
         .spawn(move || {
             avoid_core(rt_cpu);
-            record::run_recorder(capture, log_r, rec_opts, ramp_s)
+            record::run_recorder(
+                capture,
+                log_r,
+                rec_opts,
+                ramp_s,
+                vec![netft_tap_r, sawyer_tap_r],
+            )
         })
         .context("spawning the capture thread")?;
 
@@ -480,6 +518,7 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
         safety_events: rec.safety_events,
         ring_drops: rec.ring_drops,
         commands_sent,
+        taps: rec.taps,
         capture: rec.capture,
     })
 }

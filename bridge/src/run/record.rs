@@ -1,14 +1,20 @@
 //! The capture thread: drains the RT thread's log ring into the MCAP file — per-cycle inputs
 //! and outputs (`/transport/cycle`), controller signals (`/transport/signals`), RT timing
-//! (`/timing`, periodically) and safety events (`/safety`, always).
+//! (`/timing`, periodically) and safety events (`/safety`, always) — and the drivers' wire taps
+//! (`/raw/<device>/<rx|tx>`, with per-device counts and drops on `/raw/taps`, always). The
+//! Sawyer's `right_hand` pose from forward kinematics goes to Foxglove's well-known schemas:
+//! `foxglove.PoseInFrame` on `/sawyer/right_hand_pose` and `foxglove.FrameTransform`
+//! (`base` → `right_hand`) on `/tf`, once per cycle with a joint state.
 
 use std::collections::HashMap;
 use std::time::Duration;
 
 use anyhow::Result;
 
+use drivers::tap::{TapDirection, TapReader};
+
 use super::cycle::CycleRecord;
-use crate::capture::{Capture, CaptureSummary, pb, wall_time};
+use crate::capture::{Capture, CaptureSummary, ChannelId, foxglove, pb, wall_time};
 use crate::config::CaptureChannel;
 use crate::rt::{LoopStats, Percentiles, RingReader};
 use crate::safety::{Mode, StopReason};
@@ -22,8 +28,119 @@ pub struct RecorderReport {
     pub safety_events: u64,
     /// Records the RT thread dropped because the ring was full.
     pub ring_drops: u64,
+    /// Wire-tap counts per device.
+    pub taps: Vec<TapReport>,
     /// The writer's summary.
     pub capture: CaptureSummary,
+}
+
+/// What one device's wire tap recorded.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct TapReport {
+    /// Device name (the `<device>` of `/raw/<device>/<rx|tx>`).
+    pub device: String,
+    /// Frames recorded device → bridge.
+    pub rx_frames: u64,
+    /// Frames recorded bridge → device.
+    pub tx_frames: u64,
+    /// Frames the tap dropped (its ring was full).
+    pub dropped: u64,
+    /// Frames recorded truncated (longer than `drivers::tap::MAX_FRAME_BYTES`).
+    pub truncated: u64,
+}
+
+/// A tap being drained, with its counts.
+struct TapSink {
+    reader: TapReader,
+    report: TapReport,
+}
+
+/// How long the capture keeps draining the taps after the RT thread ended, so that the last
+/// command and the state answering it are recorded.
+const TAP_GRACE: Duration = Duration::from_millis(40);
+
+fn drain_taps(capture: &mut Capture, taps: &mut [TapSink]) -> Result<bool> {
+    let mut any = false;
+    for t in taps.iter_mut() {
+        while let Some(f) = t.reader.pop() {
+            any = true;
+            match f.direction {
+                TapDirection::Rx => t.report.rx_frames += 1,
+                TapDirection::Tx => t.report.tx_frames += 1,
+            }
+            if f.truncated() {
+                t.report.truncated += 1;
+            }
+            capture.wire_frame(t.reader.device(), &f)?;
+        }
+        t.report.dropped = t.reader.dropped();
+    }
+    Ok(any)
+}
+
+fn write_tap_stats(
+    capture: &mut Capture,
+    ch: ChannelId,
+    taps: &[TapSink],
+    mono: u64,
+    wall: u64,
+) -> Result<()> {
+    for t in taps {
+        let r = &t.report;
+        capture.write(
+            ch,
+            wall,
+            &pb::TapStats {
+                monotonic_ns: mono,
+                device: r.device.clone(),
+                rx_frames: r.rx_frames,
+                tx_frames: r.tx_frames,
+                dropped: r.dropped,
+                truncated: r.truncated,
+            },
+        )?;
+    }
+    Ok(())
+}
+
+/// Foxglove's pose and transform of the Sawyer's `right_hand` in `base` for joint positions `q`.
+pub fn right_hand_pose(
+    q: &[f64; 7],
+    wall_ns: u64,
+) -> (foxglove::PoseInFrame, foxglove::FrameTransform) {
+    let x = controllers::model::sawyer::forward_kinematics(&controllers::model::Joints::from(*q));
+    let p = x.translation.vector;
+    let r = x.rotation.coords;
+    let position = foxglove::Vector3 {
+        x: p[0],
+        y: p[1],
+        z: p[2],
+    };
+    // nalgebra stores a quaternion as (i, j, k, w).
+    let orientation = foxglove::Quaternion {
+        x: r[0],
+        y: r[1],
+        z: r[2],
+        w: r[3],
+    };
+    let stamp = Some(wall_time(wall_ns));
+    (
+        foxglove::PoseInFrame {
+            timestamp: stamp,
+            frame_id: "base".into(),
+            pose: Some(foxglove::Pose {
+                position: Some(position.clone()),
+                orientation: Some(orientation.clone()),
+            }),
+        },
+        foxglove::FrameTransform {
+            timestamp: stamp,
+            parent_frame_id: "base".into(),
+            child_frame_id: "right_hand".into(),
+            translation: Some(position),
+            rotation: Some(orientation),
+        },
+    )
 }
 
 /// Options of the capture thread.
@@ -78,6 +195,7 @@ pub fn run_recorder(
     mut ring: RingReader<CycleRecord>,
     opts: RecorderOptions,
     ramp_s: f64,
+    taps: Vec<TapReader>,
 ) -> Result<RecorderReport> {
     let want = |c| opts.channels.contains(&c);
     let cycle_ch = want(CaptureChannel::Cycles)
@@ -89,6 +207,19 @@ pub fn run_recorder(
     let timing_ch = want(CaptureChannel::Timing)
         .then(|| capture.channel::<pb::LoopTiming>("/timing"))
         .transpose()?;
+    let tap_stats_ch = capture.channel::<pb::TapStats>("/raw/taps")?;
+    let pose_ch = capture.channel::<foxglove::PoseInFrame>("/sawyer/right_hand_pose")?;
+    let tf_ch = capture.channel::<foxglove::FrameTransform>("/tf")?;
+    let mut taps: Vec<TapSink> = taps
+        .into_iter()
+        .map(|reader| TapSink {
+            report: TapReport {
+                device: reader.device().to_owned(),
+                ..TapReport::default()
+            },
+            reader,
+        })
+        .collect();
     let wall = |mono: u64| (mono as i128 + opts.wall_offset_ns).max(0) as u64;
     let mut stats = LoopStats::new(opts.period_ns);
     let mut report = RecorderReport::default();
@@ -107,6 +238,11 @@ pub fn run_recorder(
                 r.missed_periods,
             );
             let log_time = wall(r.now_ns);
+            if r.robot_age_ns != u64::MAX {
+                let (pose, tf) = right_hand_pose(&r.q, log_time);
+                capture.write(pose_ch, log_time, &pose)?;
+                capture.write(tf_ch, log_time, &tf)?;
+            }
             if let Some(ch) = cycle_ch {
                 let msg = pb::TransportCycle {
                     monotonic_ns: r.now_ns,
@@ -179,6 +315,10 @@ pub fn run_recorder(
             }
         }
         let finished = ring.is_finished();
+        if finished {
+            std::thread::sleep(TAP_GRACE);
+        }
+        idle &= !drain_taps(&mut capture, &mut taps)?;
         if last_timing.elapsed() >= opts.timing_every || finished {
             last_timing = std::time::Instant::now();
             if let Some(ch) = timing_ch
@@ -200,6 +340,13 @@ pub fn run_recorder(
                     },
                 )?;
             }
+            write_tap_stats(
+                &mut capture,
+                tap_stats_ch,
+                &taps,
+                last_mono,
+                wall(last_mono),
+            )?;
             capture.flush()?;
         }
         if finished {
@@ -210,6 +357,7 @@ pub fn run_recorder(
         }
     }
     report.ring_drops = ring.dropped();
+    report.taps = taps.into_iter().map(|t| t.report).collect();
     report.capture = capture.finish()?;
     Ok(report)
 }
