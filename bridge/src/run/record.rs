@@ -129,8 +129,8 @@ pub fn right_hand_pose(
             timestamp: stamp,
             frame_id: "base".into(),
             pose: Some(foxglove::Pose {
-                position: Some(position.clone()),
-                orientation: Some(orientation.clone()),
+                position: Some(position),
+                orientation: Some(orientation),
             }),
         },
         foxglove::FrameTransform {
