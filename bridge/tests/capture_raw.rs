@@ -216,7 +216,7 @@ fn raw_frames_are_recorded_and_decode_to_the_cycle_values() {
     let c = &cycles[cycles.len() / 2];
     let q: [f64; 7] = c.q.clone().try_into().unwrap();
     let x = controllers::model::sawyer::forward_kinematics(&controllers::model::Joints::from(q));
-    let p = poses[cycles.len() / 2].pose.clone().unwrap();
+    let p = poses[cycles.len() / 2].pose.unwrap();
     let pos = p.position.unwrap();
     assert_eq!(
         [pos.x, pos.y, pos.z],
