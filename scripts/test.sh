@@ -27,6 +27,7 @@ if [ "${HRC_SKIP_INTEROP:-0}" != 1 ]; then
   bash scripts/peers/franka/setup.sh
   bash scripts/peers/netft/setup.sh
   bash scripts/peers/can/setup.sh
+  bash scripts/peers/mcap/setup.sh
 else
   echo "!! HRC_SKIP_INTEROP=1: third-party peer tests are SKIPPED"
   summary+=("interop: skipped (HRC_SKIP_INTEROP=1)")
