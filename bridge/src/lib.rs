@@ -8,6 +8,7 @@ pub mod emulate_cmd;
 pub mod emulate_sensors;
 pub mod inspect;
 pub mod model_cmd;
+pub mod plot;
 pub mod replay;
 pub mod rt;
 pub mod run;

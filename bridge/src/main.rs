@@ -84,6 +84,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Draw PNG figures of a capture (paper B figs. 9–14 for transport, paper A figs. 4–5 for
+    /// handover).
+    Plot(bridge::plot::PlotArgs),
 }
 
 fn parse_u32(s: &str) -> Result<u32, String> {
@@ -186,6 +189,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 ExitCode::SUCCESS
             } else {
                 ExitCode::FAILURE
+            })
+        }
+        Command::Plot(args) => {
+            let report = bridge::plot::plot_file(&args.file, &args.out)?;
+            print!("{}", report.text());
+            Ok(if report.figures.is_empty() {
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS
             })
         }
         Command::CaptureSerial(args) => {
