@@ -7,7 +7,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use bridge::capture::{Capture, CaptureOptions, pb};
+use bridge::capture::{Capture, CaptureOptions, foxglove, pb};
 use bridge::replay::{replay_bytes, replay_file};
 use bridge::safety::StopReason;
 use prost::Message as _;
@@ -45,6 +45,25 @@ fn rewrite(src: &[u8], dst: &Path, mut edit: impl FnMut(&mut pb::TransportCycle)
             }
             "/safety" => {
                 cap.safety_event(&pb::SafetyEvent::decode(&data[..]).unwrap())
+                    .unwrap();
+            }
+            "/raw/taps" => {
+                let ch = cap.channel::<pb::TapStats>(&topic).unwrap();
+                cap.write(ch, t, &pb::TapStats::decode(&data[..]).unwrap())
+                    .unwrap();
+            }
+            "/sawyer/right_hand_pose" => {
+                let ch = cap.channel::<foxglove::PoseInFrame>(&topic).unwrap();
+                cap.write(ch, t, &foxglove::PoseInFrame::decode(&data[..]).unwrap())
+                    .unwrap();
+            }
+            "/tf" => {
+                let ch = cap.channel::<foxglove::FrameTransform>(&topic).unwrap();
+                cap.write(ch, t, &foxglove::FrameTransform::decode(&data[..]).unwrap())
+                    .unwrap();
+            }
+            raw if raw.starts_with("/raw/") => {
+                cap.raw_frame(&pb::RawFrame::decode(&data[..]).unwrap())
                     .unwrap();
             }
             other => panic!("unexpected topic {other}"),
