@@ -219,6 +219,8 @@ pub struct Client {
     next_id: u32,
     urdf: Option<String>,
     state: RobotState,
+    /// Decode target of each datagram; swapped with `state` when newer.
+    spare: RobotState,
     have_state: bool,
     rx: [u8; STATE_MAX_SIZE + 1],
     tx: [u8; COMMAND_MAX_SIZE],
@@ -289,6 +291,7 @@ impl Client {
             next_id: 0,
             urdf: None,
             state: RobotState::default(),
+            spare: RobotState::default(),
             have_state: false,
             rx: [0; STATE_MAX_SIZE + 1],
             tx: [0; COMMAND_MAX_SIZE],
@@ -594,11 +597,15 @@ impl Client {
 
     /// Decodes `rx[..n]`; keeps it if newer than the current state. Returns true if kept.
     fn accept_datagram(&mut self, n: usize, counting: bool) -> Result<bool, ClientError> {
-        let s = RobotState::decode(self.version, self.rx.get(..n).unwrap_or(&[]))?;
-        if self.have_state && s.message_id <= self.state.message_id {
+        // Decoded in place into the spare state (no copy of the ~2.5 kB struct); on an error
+        // only the spare holds partial values.
+        self.spare
+            .decode_into(self.version, self.rx.get(..n).unwrap_or(&[]))?;
+        let id = self.spare.message_id;
+        if self.have_state && id <= self.state.message_id {
             if counting {
                 // Late arrival: if it fills a gap counted as lost, it was not lost after all.
-                let age = self.state.message_id - s.message_id;
+                let age = self.state.message_id - id;
                 if age < 64 && self.recent & (1u64 << age) == 0 {
                     self.recent |= 1u64 << age;
                     self.stats.states_lost = self.stats.states_lost.saturating_sub(1);
@@ -612,17 +619,17 @@ impl Client {
         if counting {
             self.stats.states_received += 1;
             if self.stats.first_id == 0 {
-                self.stats.first_id = s.message_id;
+                self.stats.first_id = id;
                 self.recent = 1;
             } else if self.have_state {
-                let delta = s.message_id - self.state.message_id;
+                let delta = id - self.state.message_id;
                 self.stats.states_lost += delta - 1;
                 self.recent = if delta >= 64 { 0 } else { self.recent << delta };
                 self.recent |= 1;
             }
-            self.stats.last_id = s.message_id;
+            self.stats.last_id = id;
         }
-        self.state = s;
+        std::mem::swap(&mut self.state, &mut self.spare);
         self.have_state = true;
         Ok(true)
     }
