@@ -250,13 +250,14 @@ fn clock_ns(clock: libc::clockid_t) -> u64 {
 
 impl WireTap {
     /// Copies `bytes` into the ring, stamped now; drops (and counts) instead of waiting.
+    /// Returns whether the frame was recorded.
     pub fn record(
         &self,
         direction: TapDirection,
         transport: TapTransport,
         peer: Option<SocketAddr>,
         bytes: &[u8],
-    ) {
+    ) -> bool {
         let kept = bytes.get(..MAX_FRAME_BYTES).unwrap_or(bytes);
         let header = Header {
             mono_ns: clock_ns(libc::CLOCK_MONOTONIC),
@@ -269,11 +270,11 @@ impl WireTap {
         };
         let Ok(mut ring) = self.ring.try_lock() else {
             self.shared.dropped.fetch_add(1, Ordering::Relaxed);
-            return;
+            return false;
         };
         if ring.slots() < HEADER_LEN + kept.len() {
             self.shared.dropped.fetch_add(1, Ordering::Relaxed);
-            return;
+            return false;
         }
         // Both fit (checked above, and only this lock holder writes): the reader waits until
         // the body is there too.
@@ -284,6 +285,7 @@ impl WireTap {
         } else {
             self.shared.dropped.fetch_add(1, Ordering::Relaxed);
         }
+        ok
     }
 }
 

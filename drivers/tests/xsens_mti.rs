@@ -41,7 +41,7 @@ async fn decoded_values_gaps_and_garbage() {
     let emu = MtiEmulator::spawn(MtiEmulatorConfig::default(), source(), None).unwrap();
     let mut cfg = MtiDriverConfig::new(emu.slave_path().to_string_lossy());
     cfg.rate_hz = 200;
-    let (tap, mut tapped) = tokio::sync::mpsc::channel(100_000);
+    let (tap, mut tapped) = drivers::tap::wire_tap("mti", drivers::tap::DEFAULT_TAP_BYTES);
     let mut drv = MtiDriver::spawn_with_tap(cfg, Some(tap));
     match tokio::time::timeout(Duration::from_secs(5), drv.next()).await {
         Ok(Some(MtiEvent::Connected(info))) => {
@@ -56,7 +56,7 @@ async fn decoded_values_gaps_and_garbage() {
     }
     // The tap saw the configuration exchange in order, with wire bytes.
     let mut tx_ids = Vec::new();
-    while let Ok(t) = tapped.try_recv() {
+    while let Some(t) = tapped.pop() {
         if t.direction == Direction::Tx {
             tx_ids.push(t.bytes[2]);
         }

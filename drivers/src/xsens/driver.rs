@@ -99,29 +99,16 @@ pub struct LinkStats {
     pub tap_dropped: u64,
 }
 
-/// Direction of a tapped frame, seen from the bridge.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub enum Direction {
-    /// Device to bridge.
-    Rx,
-    /// Bridge to device.
-    Tx,
-}
+/// Direction of a tapped frame, seen from the bridge (the drivers' common [`crate::tap`]).
+pub use crate::tap::TapDirection as Direction;
 
-/// One raw frame handed to capture: its wire bytes, direction and host monotonic time.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct TappedFrame {
-    /// Host monotonic time, ns since the driver started.
-    pub t_ns: u64,
-    /// Direction.
-    pub direction: Direction,
-    /// The frame's bytes as on the wire (preamble through checksum).
-    pub bytes: Vec<u8>,
-}
+/// One raw frame handed to capture: its wire bytes (preamble through checksum), direction and
+/// CLOCK_MONOTONIC time ([`crate::tap::WireFrame`]; `peer` is `None` on a serial line).
+pub use crate::tap::WireFrame as TappedFrame;
 
-/// Where a driver copies every raw frame; a full channel drops frames (counted in
-/// [`LinkStats::tap_dropped`]) and never blocks the driver.
-pub type Tap = mpsc::Sender<TappedFrame>;
+/// Where a driver copies every raw frame ([`crate::tap::wire_tap`]); a full ring drops frames
+/// (counted in [`LinkStats::tap_dropped`] and by the tap) and never blocks the driver.
+pub type Tap = crate::tap::WireTap;
 
 /// Identity of the device at the other end.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -189,7 +176,6 @@ struct Link<'a> {
     /// Framer counters of earlier sessions (the framer restarts per session).
     base: LinkStats,
     tap: Option<Tap>,
-    epoch: Instant,
 }
 
 fn open_port(path: &str, baud: u32, rts_cts: bool) -> Result<SerialStream, DriverError> {
@@ -219,12 +205,8 @@ impl Link<'_> {
 
     fn tap(&self, direction: Direction, f: &Frame) {
         if let Some(tap) = &self.tap {
-            let t = TappedFrame {
-                t_ns: self.epoch.elapsed().as_nanos() as u64,
-                direction,
-                bytes: f.to_bytes().unwrap_or_default(),
-            };
-            if tap.try_send(t).is_err() {
+            let bytes = f.to_bytes().unwrap_or_default();
+            if !tap.record(direction, crate::tap::TapTransport::Serial, None, &bytes) {
                 lock(self.stats).tap_dropped += 1;
             }
         }
@@ -637,7 +619,6 @@ async fn mti_session(
         timing: cfg.timing,
         base: before,
         tap,
-        epoch,
     };
     let r = mti_configure_and_stream(&mut link, cfg, tx, epoch).await;
     let connected = lock(stats).connections > before.connections;
@@ -905,7 +886,6 @@ async fn station_session(
         timing: cfg.timing,
         base: before,
         tap,
-        epoch,
     };
     let r = station_run(&mut link, cfg, tx, epoch, stop).await;
     let connected = lock(stats).connections > before.connections;
