@@ -110,6 +110,22 @@ fn raw_frames_are_recorded_and_decode_to_the_cycle_values() {
         );
     }
     assert_eq!(run.taps.len(), 2);
+    // ... and by `bridge inspect`, and in the run summary.
+    let inspected = bridge::inspect::inspect_file(&path).unwrap();
+    assert_eq!(inspected.taps.len(), 2);
+    for (seen, t) in inspected.taps.iter().zip(&run.taps) {
+        assert_eq!(
+            (
+                seen.device.as_str(),
+                seen.rx_frames,
+                seen.tx_frames,
+                seen.dropped
+            ),
+            (t.device.as_str(), t.rx_frames, t.tx_frames, t.dropped)
+        );
+    }
+    assert!(inspected.text().contains("wire taps"));
+    assert!(run.summary_text().contains("raw netft: rx"));
 
     // Net F/T: the start request went out first; every RDT record the loop used is in a raw
     // datagram, and decoding those counts with the calibration gives the cycle's wrench exactly.
