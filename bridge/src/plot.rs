@@ -242,10 +242,13 @@ fn range_of(values: impl Iterator<Item = f64>) -> (f64, f64) {
         lo = lo.min(v);
         hi = hi.max(v);
     }
-    if !(lo.is_finite() && hi.is_finite()) {
+    if !(lo.is_finite() && hi.is_finite()) || (hi - lo == 0.0 && hi == 0.0) {
         return (-1.0, 1.0);
     }
-    let pad = ((hi - lo) * 0.08).max(1e-6 * hi.abs().max(1.0));
+    // A flat series still gets a readable axis: at least ±1 % of its magnitude.
+    let pad = ((hi - lo) * 0.08)
+        .max(0.01 * hi.abs().max(lo.abs()))
+        .max(1e-9);
     (lo - pad, hi + pad)
 }
 
@@ -487,7 +490,7 @@ fn transport_figures(d: &CaptureData, out: &Path, report: &mut PlotReport) -> Re
             .guide("", 0.0, span, GREY),
         );
     }
-    let mut act = Panel::new("Active constraints (1 above each base line)", "constraint");
+    let mut act = Panel::new("Active constraints (a step up from each base line = active)", "constraint");
     for (i, n) in names1.iter().enumerate() {
         act = act.line(
             &format!("L1 {n}"),
@@ -553,7 +556,7 @@ fn transport_figures(d: &CaptureData, out: &Path, report: &mut PlotReport) -> Re
         Panel::new("Yaw torque magnitude |F_γ|", "N·m")
             .line("|F_γ|", f_g.clone(), DARK_RED)
             .guide("F_γ0", p.f_gamma0, span, GREY),
-        Panel::new("Level 2 activations", "active")
+        Panel::new("Level 2 activations (a step up = active)", "active")
             .line("force", steps(&get(s, "active2[0]"), 0.0), DARK_BLUE)
             .line("torque", steps(&get(s, "active2[1]"), 1.0), DARK_RED),
     ];
