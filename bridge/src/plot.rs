@@ -490,7 +490,10 @@ fn transport_figures(d: &CaptureData, out: &Path, report: &mut PlotReport) -> Re
             .guide("", 0.0, span, GREY),
         );
     }
-    let mut act = Panel::new("Active constraints (a step up from each base line = active)", "constraint");
+    let mut act = Panel::new(
+        "Active constraints (a step up from each base line = active)",
+        "constraint",
+    );
     for (i, n) in names1.iter().enumerate() {
         act = act.line(
             &format!("L1 {n}"),
@@ -512,7 +515,8 @@ fn transport_figures(d: &CaptureData, out: &Path, report: &mut PlotReport) -> Re
         &fig9,
     )?;
 
-    // Fig. 10: tool angles with bounds (deviation from the reference, degrees).
+    // Fig. 10: tool angles with bounds (continuous) and references (dashed), degrees.
+    let flat = |y: f64| vec![(0.0, y), (t_end, y)];
     let dev = |k: usize, reference: f64| {
         map_pts(&get(s, &format!("rpy[{k}]")), |v| deg(wrap(v - reference)))
     };
@@ -520,10 +524,11 @@ fn transport_figures(d: &CaptureData, out: &Path, report: &mut PlotReport) -> Re
         Panel::new("Roll α and pitch β: deviation from the reference", "deg")
             .line("α − α_ref", dev(0, p.roll.reference), DARK_BLUE)
             .line("β − β_ref", dev(1, p.pitch.reference), DARK_RED)
-            .guide("bound", deg(p.roll.max_deviation), span, GREY)
-            .guide("", -deg(p.roll.max_deviation), span, GREY)
-            .guide("β bound", deg(p.pitch.max_deviation), span, ORANGE)
-            .guide("", -deg(p.pitch.max_deviation), span, ORANGE),
+            .line("α bound", flat(deg(p.roll.max_deviation)), GREY)
+            .line("", flat(-deg(p.roll.max_deviation)), GREY)
+            .line("β bound", flat(deg(p.pitch.max_deviation)), ORANGE)
+            .line("", flat(-deg(p.pitch.max_deviation)), ORANGE)
+            .guide("reference", 0.0, span, GREY),
         Panel::new("Yaw γ (tracks the operator's torque)", "deg").line(
             "γ",
             map_pts(&get(s, "rpy[2]"), deg),
