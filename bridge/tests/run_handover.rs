@@ -163,6 +163,34 @@ fn print_report(what: &str, r: &RunReport) {
     );
 }
 
+/// The wire taps: every FCI state answered arrived as a recorded datagram, every command sent
+/// left as one, the station's serial line was recorded both ways, nothing dropped; the raw
+/// channels hold exactly the counted frames.
+fn check_taps(report: &RunReport) {
+    let tap = |d: &str| {
+        report
+            .taps
+            .iter()
+            .find(|t| t.device == d)
+            .unwrap_or_else(|| panic!("a {d} tap in {:?}", report.taps))
+    };
+    let (franka, mtw) = (tap("franka"), tap("mtw"));
+    assert_eq!((franka.dropped, mtw.dropped), (0, 0), "{:?}", report.taps);
+    assert!(franka.rx_frames >= report.cycles, "{franka:?}");
+    assert!(franka.tx_frames >= report.commands_sent, "{franka:?}");
+    assert!(mtw.rx_frames > 0 && mtw.tx_frames > 0, "{mtw:?}");
+    let inspect = bridge::inspect::inspect_file(&report.capture_path).unwrap();
+    for (topic, n) in [
+        ("/raw/franka/rx", franka.rx_frames),
+        ("/raw/franka/tx", franka.tx_frames),
+        ("/raw/mtw/rx", mtw.rx_frames),
+        ("/raw/mtw/tx", mtw.tx_frames),
+    ] {
+        let ch = inspect.channels.iter().find(|c| c.topic == topic);
+        assert_eq!(ch.map(|c| c.messages), Some(n), "{topic}");
+    }
+}
+
 /// Checks of every capture: counts, continuity, the damping stop and the finish.
 fn check_common(
     report: &RunReport,
@@ -173,6 +201,7 @@ fn check_common(
     assert_eq!(cycles.len() as u64, report.cycles, "every cycle captured");
     assert_eq!(report.captured_cycles, report.cycles);
     assert_eq!(report.ring_drops, 0);
+    check_taps(report);
     assert!(cycles.windows(2).all(|w| w[1].cycle == w[0].cycle + 1));
     // One cycle per robot state: message ids advance by the recorded gaps.
     for w in cycles.windows(2) {

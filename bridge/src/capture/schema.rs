@@ -41,7 +41,9 @@ named! {
     pb::Signals => "hrc.capture.v1.Signals",
     pb::TransportCycle => "hrc.capture.v1.TransportCycle",
     pb::HandoverCycle => "hrc.capture.v1.HandoverCycle",
+    pb::TapStats => "hrc.capture.v1.TapStats",
     foxglove::FrameTransform => "foxglove.FrameTransform",
+    foxglove::PoseInFrame => "foxglove.PoseInFrame",
 }
 
 /// A protobuf timestamp for a wall-clock time in ns since the Unix epoch.

@@ -58,6 +58,10 @@ fn orientation_config(m: &MtwConfig, params: &HandoverParams) -> OrientationConf
     }
 }
 
+/// Size of the Franka wire-tap ring (bytes; ≈ 3 s of v5 states and commands at 1 kHz, so a
+/// capture thread held off the CPU for seconds loses no frame).
+const FRANKA_TAP_BYTES: usize = 4 * drivers::tap::DEFAULT_TAP_BYTES;
+
 /// The station task: StationDriver → AwindaPipeline → eq. 18 calibration → hand slot.
 /// `calibrated` fires once the first calibrated hand sample is published.
 async fn mtw_task(
@@ -65,6 +69,7 @@ async fn mtw_task(
     orientation: OrientationConfig,
     mut hand_slot: SlotWriter<HandSample>,
     calibrated: tokio::sync::oneshot::Sender<u32>,
+    tap: drivers::tap::WireTap,
 ) {
     let mut dcfg = StationDriverConfig::new(m.port.clone());
     dcfg.baud = m.baud;
@@ -72,7 +77,7 @@ async fn mtw_task(
     dcfg.mtws = m.mtws;
     dcfg.join_timeout = Duration::from_secs_f64(m.join_timeout_s);
     dcfg.update_rate = m.rate_hz;
-    let mut driver = StationDriver::spawn(dcfg);
+    let mut driver = StationDriver::spawn_with_tap(dcfg, Some(tap));
     let mut pipe: Option<AwindaPipeline> = None;
     let mut hand_id = m.hand_device_id;
     let mut taken = 0u32;
@@ -241,11 +246,14 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
     // The hand orientation, calibrated before anything moves.
     let (hand_w, hand_r) = latest_value::<HandSample>();
     let (cal_tx, cal_rx) = tokio::sync::oneshot::channel();
+    let (mtw_tap, mtw_tap_r) = drivers::tap::wire_tap("mtw", super::TAP_BYTES);
+    let (franka_tap, franka_tap_r) = drivers::tap::wire_tap("franka", FRANKA_TAP_BYTES);
     runtime.spawn(mtw_task(
         m.clone(),
         orientation_config(m, params),
         hand_w,
         cal_tx,
+        mtw_tap,
     ));
     let wait = Duration::from_secs_f64(m.join_timeout_s) + Duration::from_secs(10);
     let hand_id = runtime
@@ -287,7 +295,7 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
         },
         ..ClientConfig::default()
     };
-    let mut client = Client::connect(&f.address, ccfg)
+    let mut client = Client::connect_with_tap(&f.address, ccfg, Some(franka_tap))
         .with_context(|| format!("connecting to the Franka at {}", f.address))?;
     let mode = client.state().robot_mode;
     if mode != RobotMode::Idle {
@@ -349,7 +357,13 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
         .name("bridge-capture".into())
         .spawn(move || {
             avoid_core(rt_cpu);
-            run_handover_recorder(capture, log_r, rec_opts, hold_ms)
+            run_handover_recorder(
+                capture,
+                log_r,
+                rec_opts,
+                hold_ms,
+                vec![franka_tap_r, mtw_tap_r],
+            )
         })
         .context("spawning the capture thread")?;
 
@@ -385,6 +399,7 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
         safety_events: rec.safety_events,
         ring_drops: rec.ring_drops,
         commands_sent: end.commands_sent,
+        taps: rec.taps,
         capture: rec.capture,
     })
 }

@@ -150,6 +150,7 @@ pub fn run_handover_recorder(
     mut ring: RingReader<HandoverRecord>,
     opts: RecorderOptions,
     imu_hold_ms: f64,
+    taps: Vec<drivers::tap::TapReader>,
 ) -> Result<RecorderReport> {
     let want = |c| opts.channels.contains(&c);
     let cycle_ch = want(CaptureChannel::Cycles)
@@ -158,6 +159,7 @@ pub fn run_handover_recorder(
     let timing_ch = want(CaptureChannel::Timing)
         .then(|| capture.channel::<pb::LoopTiming>("/timing"))
         .transpose()?;
+    let mut taps = super::record::TapSet::new(&mut capture, taps)?;
     let wall = |mono: u64| (mono as i128 + opts.wall_offset_ns).max(0) as u64;
     let mut stats = LoopStats::new(FRANKA_PERIOD_NS);
     let mut report = RecorderReport::default();
@@ -206,6 +208,10 @@ pub fn run_handover_recorder(
             }
         }
         let finished = ring.is_finished();
+        if finished {
+            std::thread::sleep(super::record::TAP_GRACE);
+        }
+        idle &= !taps.drain(&mut capture)?;
         if last_timing.elapsed() >= opts.timing_every || finished {
             last_timing = std::time::Instant::now();
             if let Some(ch) = timing_ch
@@ -233,6 +239,7 @@ pub fn run_handover_recorder(
                     },
                 )?;
             }
+            taps.write_stats(&mut capture, last_mono, wall(last_mono))?;
             capture.flush()?;
         }
         if finished {
@@ -243,6 +250,7 @@ pub fn run_handover_recorder(
         }
     }
     report.ring_drops = ring.dropped();
+    report.taps = taps.into_reports();
     report.capture = capture.finish()?;
     Ok(report)
 }

@@ -20,6 +20,7 @@ use protocol::fci::{
 
 use super::physics::{JOINTS, Joints};
 use super::rate_limit::{TorqueShaping, first_non_finite};
+use crate::tap::{TapDirection, TapTransport, WireTap, tap_frame};
 
 /// Which research-interface version to speak.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -218,26 +219,42 @@ pub struct Client {
     next_id: u32,
     urdf: Option<String>,
     state: RobotState,
+    /// Decode target of each datagram; swapped with `state` when newer.
+    spare: RobotState,
     have_state: bool,
     rx: [u8; STATE_MAX_SIZE + 1],
     tx: [u8; COMMAND_MAX_SIZE],
     stats: LoopStats,
     /// Bit i set: state `newest − i` was received (for loss accounting of late arrivals).
     recent: u64,
+    tap: Option<WireTap>,
+    tcp_peer: SocketAddr,
+    udp_peer: Option<SocketAddr>,
 }
 
 impl Client {
     /// Connects to `robot` (`"ip"`, `"ip:port"`, or a socket address; default port 1337),
     /// waits for the first state, and on v10 fetches the robot model (URDF).
     pub fn connect(robot: &str, config: ClientConfig) -> Result<Self, ClientError> {
+        Self::connect_with_tap(robot, config, None)
+    }
+
+    /// [`Client::connect`], copying every TCP message and UDP datagram, both ways, to `tap`.
+    /// The per-cycle cost of a tap is one slot copy per datagram into its preallocated ring
+    /// (no allocation; see [`crate::tap`]).
+    pub fn connect_with_tap(
+        robot: &str,
+        config: ClientConfig,
+        tap: Option<WireTap>,
+    ) -> Result<Self, ClientError> {
         let addr = resolve(robot)?;
         match config.version {
-            VersionChoice::V5 => Self::connect_version(addr, Version::V5, config),
-            VersionChoice::V10 => Self::connect_version(addr, Version::V10, config),
+            VersionChoice::V5 => Self::connect_version(addr, Version::V5, config, tap),
+            VersionChoice::V10 => Self::connect_version(addr, Version::V10, config, tap),
             VersionChoice::Auto => {
-                match Self::connect_version(addr, Version::V10, config.clone()) {
+                match Self::connect_version(addr, Version::V10, config.clone(), tap.clone()) {
                     Err(ClientError::IncompatibleVersion { server: 5, .. }) => {
-                        Self::connect_version(addr, Version::V5, config)
+                        Self::connect_version(addr, Version::V5, config, tap)
                     }
                     other => other,
                 }
@@ -249,6 +266,7 @@ impl Client {
         addr: SocketAddr,
         version: Version,
         config: ClientConfig,
+        tap: Option<WireTap>,
     ) -> Result<Self, ClientError> {
         let tcp = TcpStream::connect_timeout(&addr, config.tcp_timeout)?;
         tcp.set_nodelay(true)?;
@@ -273,11 +291,15 @@ impl Client {
             next_id: 0,
             urdf: None,
             state: RobotState::default(),
+            spare: RobotState::default(),
             have_state: false,
             rx: [0; STATE_MAX_SIZE + 1],
             tx: [0; COMMAND_MAX_SIZE],
             stats: LoopStats::default(),
             recent: 0,
+            tap,
+            tcp_peer: addr,
+            udp_peer: None,
         };
         let id = client.send_raw(&Request::Connect(ConnectRequest {
             version: version.as_u16(),
@@ -351,6 +373,13 @@ impl Client {
         self.next_id = self.next_id.wrapping_add(1);
         let bytes = request.to_vec(self.version, id)?;
         self.tcp.write_all(&bytes)?;
+        tap_frame(
+            self.tap.as_ref(),
+            TapDirection::Tx,
+            TapTransport::Tcp,
+            Some(self.tcp_peer),
+            &bytes,
+        );
         Ok(id)
     }
 
@@ -371,6 +400,13 @@ impl Client {
                 pending.drain(..took);
             }
             while let Some(m) = self.framer.next_message()? {
+                tap_frame(
+                    self.tap.as_ref(),
+                    TapDirection::Rx,
+                    TapTransport::Tcp,
+                    Some(self.tcp_peer),
+                    m.bytes,
+                );
                 let msg = (m.header, m.bytes.to_vec());
                 if msg.0.command_id == command_id {
                     if !pending.is_empty() {
@@ -518,7 +554,10 @@ impl Client {
                 self.udp.recv_from(&mut self.rx).map(|(n, a)| (n, Some(a)))
             };
             match r {
-                Ok((n, None)) => return Ok(Some(n)),
+                Ok((n, None)) => {
+                    self.tap_state(n);
+                    return Ok(Some(n));
+                }
                 Ok((n, Some(from))) => {
                     if from.ip() != self.robot_ip {
                         continue;
@@ -526,6 +565,8 @@ impl Client {
                     // Only the robot's datagrams from now on (and commands go there).
                     self.udp.connect(from)?;
                     self.udp_connected = true;
+                    self.udp_peer = Some(from);
+                    self.tap_state(n);
                     return Ok(Some(n));
                 }
                 Err(e)
@@ -544,13 +585,27 @@ impl Client {
         }
     }
 
+    fn tap_state(&self, n: usize) {
+        tap_frame(
+            self.tap.as_ref(),
+            TapDirection::Rx,
+            TapTransport::Udp,
+            self.udp_peer,
+            self.rx.get(..n).unwrap_or(&[]),
+        );
+    }
+
     /// Decodes `rx[..n]`; keeps it if newer than the current state. Returns true if kept.
     fn accept_datagram(&mut self, n: usize, counting: bool) -> Result<bool, ClientError> {
-        let s = RobotState::decode(self.version, self.rx.get(..n).unwrap_or(&[]))?;
-        if self.have_state && s.message_id <= self.state.message_id {
+        // Decoded in place into the spare state (no copy of the ~2.5 kB struct); on an error
+        // only the spare holds partial values.
+        self.spare
+            .decode_into(self.version, self.rx.get(..n).unwrap_or(&[]))?;
+        let id = self.spare.message_id;
+        if self.have_state && id <= self.state.message_id {
             if counting {
                 // Late arrival: if it fills a gap counted as lost, it was not lost after all.
-                let age = self.state.message_id - s.message_id;
+                let age = self.state.message_id - id;
                 if age < 64 && self.recent & (1u64 << age) == 0 {
                     self.recent |= 1u64 << age;
                     self.stats.states_lost = self.stats.states_lost.saturating_sub(1);
@@ -564,17 +619,17 @@ impl Client {
         if counting {
             self.stats.states_received += 1;
             if self.stats.first_id == 0 {
-                self.stats.first_id = s.message_id;
+                self.stats.first_id = id;
                 self.recent = 1;
             } else if self.have_state {
-                let delta = s.message_id - self.state.message_id;
+                let delta = id - self.state.message_id;
                 self.stats.states_lost += delta - 1;
                 self.recent = if delta >= 64 { 0 } else { self.recent << delta };
                 self.recent |= 1;
             }
-            self.stats.last_id = s.message_id;
+            self.stats.last_id = id;
         }
-        self.state = s;
+        std::mem::swap(&mut self.state, &mut self.spare);
         self.have_state = true;
         Ok(true)
     }
@@ -765,9 +820,15 @@ impl TorqueControl<'_> {
             cmd.motion.motion_generation_finished = finished;
         }
         let n = cmd.encode_into(self.client.version, &mut self.client.tx)?;
-        self.client
-            .udp
-            .send(self.client.tx.get(..n).unwrap_or(&[]))?;
+        let datagram = self.client.tx.get(..n).unwrap_or(&[]);
+        self.client.udp.send(datagram)?;
+        tap_frame(
+            self.client.tap.as_ref(),
+            TapDirection::Tx,
+            TapTransport::Udp,
+            self.client.udp_peer,
+            datagram,
+        );
         let latency = self.state_time.elapsed();
         let st = &mut self.client.stats;
         st.commands_sent += 1;
