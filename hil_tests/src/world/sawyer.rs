@@ -187,6 +187,13 @@ impl SawyerWorld {
         true
     }
 
+    /// The brakes: the joints stop at once (velocity zero) and the robot holds where it is,
+    /// as on a motor stop; commands are still accepted afterwards.
+    pub fn brake(&mut self) {
+        self.dq = Joints::zeros();
+        self.hold();
+    }
+
     /// Attach (`Some`) or remove a tool load.
     pub fn set_tool_load(&mut self, load: Option<ToolLoad>) {
         self.load = load;

@@ -1,0 +1,463 @@
+//! Adapters that plug the simulated world into the device emulators of `drivers`:
+//!
+//! - [`SawyerWorld`] implements [`SawyerPhysics`], so the Sawyer UDP emulator runs the world's
+//!   servo model (30 Hz lag, limits, tool load) instead of its own `LagArm`;
+//! - [`TransportWorld`] is the shared transport scene, a Sawyer, the spring-coupled guiding
+//!   hand ([`TransportOperator`], paper B eq. 32) and the F/T signal chain ([`SensorModel`]):
+//!   behind [`SharedTransportWorld`] (an `Arc<Mutex<_>>`) it is at once the Sawyer emulator's
+//!   physics (stepped by that emulator's physics tick) and the Net F/T emulator's
+//!   [`ForceSource`];
+//! - [`PandaPhysics`] implements [`FrankaPhysics`] with the rigid-body [`PandaWorld`].
+//!
+//! **Where the 73 Hz low-pass is applied.** Exactly once, in the world: [`SensorModel`] adds
+//! the noise and the 73 Hz first-order low-pass (paper B §8.2 i) on every physics tick, in
+//! world time. The Net F/T emulator must then pass the wrench through unchanged: configure it
+//! with [`netft_passthrough_model`] (its own filter and noise off).
+
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use controllers::model::{Joints, rpy_from_rotation};
+use drivers::franka::physics::{FrankaPhysics, Joints as FrankaJoints};
+use drivers::netft::ForceSource;
+use drivers::sawyer::{JointMeasurement, JointTarget, SawyerPhysics};
+use nalgebra::{Isometry3, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::world::Wrench;
+use crate::world::operator::{SensorModel, TransportConfig, TransportOperator, Waypoint};
+use crate::world::panda::{PandaWorld, PandaWorldConfig};
+use crate::world::sawyer::{SawyerWorld, SawyerWorldConfig, ToolLoad};
+
+fn joints(a: &[f64; 7]) -> Joints {
+    Joints::from_column_slice(a)
+}
+
+fn array(j: &Joints) -> [f64; 7] {
+    let mut a = [0.0; 7];
+    a.copy_from_slice(j.as_slice());
+    a
+}
+
+/// Applies one emulator target to the world: every target becomes a velocity reference the
+/// world's servo tracks, so the emulator, not the world, owns Intera's modes and timeout.
+fn apply_target(world: &mut SawyerWorld, target: &JointTarget) {
+    let k = world.config().position_gain;
+    let q = *world.q();
+    match target {
+        JointTarget::Velocity(v) => {
+            world.command_velocity(&joints(v));
+        }
+        JointTarget::Position {
+            position,
+            max_velocity,
+        } => {
+            let v = Joints::from_fn(|i, _| {
+                let m = max_velocity[i].abs();
+                (k * (position[i] - q[i])).clamp(-m, m)
+            });
+            world.command_velocity(&v);
+        }
+        JointTarget::Trajectory { position, velocity } => {
+            let v = Joints::from_fn(|i, _| velocity[i] + k * (position[i] - q[i]));
+            world.command_velocity(&v);
+        }
+        // Torque mode is not modelled by the world: it holds, like the brakes.
+        JointTarget::Torque(_) | JointTarget::Brake => world.brake(),
+    }
+}
+
+/// The Sawyer emulator's physics is the world's Sawyer. The emulator turns every mode
+/// (velocity, position with its speed bound, trajectory, the timeout hold) into a
+/// [`JointTarget`]; the world tracks it through its first-order lag with its limits. The
+/// world's own command timeout never fires here (the target is re-applied every tick): the
+/// emulator's timeout is the one in force. Effort is the tool load's gravity torque.
+impl SawyerPhysics for SawyerWorld {
+    fn step(&mut self, dt: f64, target: &JointTarget) {
+        apply_target(self, target);
+        SawyerWorld::step(self, dt);
+    }
+
+    fn measure(&self) -> JointMeasurement {
+        JointMeasurement {
+            position: array(self.q()),
+            velocity: array(self.dq()),
+            effort: array(&self.load_gravity_torque()),
+        }
+    }
+}
+
+/// A Net F/T emulator sensor model that passes the world's wrench through: no filter, no
+/// noise (the world's [`SensorModel`] applies both), the emulator's default counts and ratings.
+pub fn netft_passthrough_model() -> drivers::netft::SensorModel {
+    drivers::netft::SensorModel {
+        filter_cutoff_hz: 0.0,
+        noise_std: [0.0; 6],
+        ..drivers::netft::SensorModel::default()
+    }
+}
+
+/// Settings of a [`TransportWorld`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TransportWorldConfig {
+    /// The Sawyer (start configuration, servo bandwidth).
+    pub sawyer: SawyerWorldConfig,
+    /// The guiding hand's script and spring (paper B eq. 32).
+    pub operator: TransportConfig,
+    /// Load on the tool (sensor, joystick, tray): its weight reaches the F/T reading.
+    pub tool_load: Option<ToolLoad>,
+    /// Pose of the F/T sensor frame in `right_hand` (the controller's sensor mount must match).
+    pub hand_to_sensor: Isometry3<f64>,
+    /// The hand grips this long after the first velocity command (s): the run has connected,
+    /// biased the sensor and started its loop by then.
+    pub grip_delay: f64,
+    /// Seed of the operator's tremor and the sensor noise.
+    pub seed: u64,
+    /// Period of the ground-truth trace (s of world time).
+    pub trace_period: f64,
+}
+
+impl Default for TransportWorldConfig {
+    /// Paper B's q0, the default 120 s path, a 0.3 kg load 4 cm beyond the flange, the sensor
+    /// at `right_hand`, grip 1 s after the first command, trace at 50 Hz.
+    fn default() -> Self {
+        Self {
+            sawyer: SawyerWorldConfig::default(),
+            operator: reachable_transport_path(),
+            tool_load: Some(ToolLoad {
+                mass: 0.3,
+                com: Vector3::new(0.0, 0.0, 0.04),
+            }),
+            hand_to_sensor: Isometry3::identity(),
+            grip_delay: 1.0,
+            seed: 7,
+            trace_period: 0.02,
+        }
+    }
+}
+
+/// The guiding hand's script for the Sawyer from paper B's q0 (tool at about
+/// (0.45, 0.16, 0.21) m): 0.9 m in X, 1.05 m in Y, 0.25 m in Z and a +0.5 / −0.3 rad yaw twist
+/// over 120 s with pauses, like paper B Fig. 13. Unlike [`TransportConfig::default`] (whose
+/// first point, 0.45 m further out in X, stretches this Sawyer's elbow straight at the tool's
+/// height: the arm reaches about 0.88 m there), every point stays at 0.45–0.77 m horizontal
+/// distance from the base axis, away from the elbow singularity and the base.
+pub fn reachable_transport_path() -> TransportConfig {
+    let wp = |x: f64, y: f64, z: f64, yaw: f64, pause: f64| Waypoint {
+        offset: Vector3::new(x, y, z),
+        yaw,
+        pause,
+    };
+    TransportConfig {
+        waypoints: vec![
+            wp(0.3, -0.3, 0.0, 0.0, 3.0),
+            wp(0.0, -0.55, 0.15, 0.0, 4.0),
+            wp(-0.05, 0.15, 0.25, 0.5, 4.0),
+            wp(-0.6, 0.5, 0.2, 0.5, 3.0),
+            wp(-0.1, 0.3, 0.05, -0.3, 4.0),
+            wp(0.0, 0.0, 0.0, 0.0, 3.0),
+        ],
+        ..TransportConfig::default()
+    }
+}
+
+/// One ground-truth sample of the transport scene (world time).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TruthSample {
+    /// World time (s).
+    pub time: f64,
+    /// Time since the hand gripped (s; negative before).
+    pub since_grip: f64,
+    /// The grip point on the tool, base frame (m).
+    pub grip: [f64; 3],
+    /// Where the hand wants the grip point, base frame (m); equals `grip` before the grip.
+    pub hand: [f64; 3],
+    /// Roll-pitch-yaw of the sensor frame (rad), R = Rz(γ)·Ry(β)·Rx(α).
+    pub rpy: [f64; 3],
+    /// Norm of the true joint velocity (rad/s).
+    pub dq_norm: f64,
+    /// Norm of the true spring force of the hand (N).
+    pub force: f64,
+    /// The hand holds the tool.
+    pub holding: bool,
+}
+
+/// Where the hand is in its script.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum GripPhase {
+    /// No velocity command has arrived yet.
+    Waiting,
+    /// Commands arrive; the hand grips at this world time (s).
+    GripsAt(f64),
+    /// The hand holds the tool and walks its path, since this world time (s).
+    Holding(f64),
+    /// The hand let go at this world time (s).
+    LetGo(f64),
+}
+
+/// The transport scene: Sawyer, guiding hand and F/T signal chain, stepped together.
+#[derive(Debug, Clone)]
+pub struct TransportWorld {
+    cfg: TransportWorldConfig,
+    sawyer: SawyerWorld,
+    operator: Option<TransportOperator>,
+    sensor: SensorModel,
+    phase: GripPhase,
+    gripped_at: Option<f64>,
+    /// Latest filtered reading (what the sensor outputs), sensor axes.
+    reading: Wrench,
+    /// Latest true wrench on the sensor (hand + load), sensor axes.
+    truth: Wrench,
+    trace: Vec<TruthSample>,
+    next_trace: f64,
+}
+
+/// Upper bound of the trace length (1 h at 50 Hz), so a long `emulate all` stays bounded.
+const TRACE_CAPACITY: usize = 180_000;
+
+impl TransportWorld {
+    /// A scene at rest; the hand grips `grip_delay` after the first velocity command.
+    pub fn new(cfg: TransportWorldConfig) -> Self {
+        let mut sawyer = SawyerWorld::new(cfg.sawyer.clone());
+        sawyer.set_tool_load(cfg.tool_load);
+        let sensor = SensorModel::new(cfg.seed.wrapping_add(1));
+        let mut w = Self {
+            sawyer,
+            operator: None,
+            sensor,
+            phase: GripPhase::Waiting,
+            gripped_at: None,
+            reading: Wrench::zeros(),
+            truth: Wrench::zeros(),
+            trace: Vec::new(),
+            next_trace: 0.0,
+            cfg,
+        };
+        w.truth = w.sawyer.load_wrench_in(&w.cfg.hand_to_sensor);
+        w.reading = w.sensor.sample(&w.truth, 0.0);
+        w
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &TransportWorldConfig {
+        &self.cfg
+    }
+
+    /// The Sawyer.
+    pub fn sawyer(&self) -> &SawyerWorld {
+        &self.sawyer
+    }
+
+    /// The hand, once it gripped.
+    pub fn operator(&self) -> Option<&TransportOperator> {
+        self.operator.as_ref()
+    }
+
+    /// Where the hand is in its script.
+    pub fn phase(&self) -> GripPhase {
+        self.phase
+    }
+
+    /// The sensor frame's pose in the base now.
+    pub fn sensor_pose(&self) -> Isometry3<f64> {
+        self.sawyer.tool_kinematics(&self.cfg.hand_to_sensor).0
+    }
+
+    /// The latest sensor output (noise and 73 Hz low-pass applied), sensor axes, N and N·m.
+    pub fn reading(&self) -> Wrench {
+        self.reading
+    }
+
+    /// The latest true wrench on the sensor (hand + tool load), sensor axes.
+    pub fn true_wrench(&self) -> Wrench {
+        self.truth
+    }
+
+    /// The ground-truth trace so far.
+    pub fn trace(&self) -> &[TruthSample] {
+        &self.trace
+    }
+
+    /// Advance by `dt` (s) with the emulator's `target`: Sawyer, then the hand against the new
+    /// tool pose, then the sensor chain.
+    pub fn step(&mut self, dt: f64, target: &JointTarget) {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return;
+        }
+        if self.phase == GripPhase::Waiting && matches!(target, JointTarget::Velocity(_)) {
+            self.phase = GripPhase::GripsAt(self.sawyer.time() + self.cfg.grip_delay);
+        }
+        SawyerPhysics::step(&mut self.sawyer, dt, target);
+        let now = self.sawyer.time();
+        let pose = self.sensor_pose();
+        if let GripPhase::GripsAt(t) = self.phase
+            && now >= t
+        {
+            self.operator = Some(TransportOperator::new(
+                self.cfg.operator.clone(),
+                self.cfg.seed,
+                &pose,
+            ));
+            self.phase = GripPhase::Holding(now);
+            self.gripped_at = Some(now);
+        }
+        let hand = match self.operator.as_mut() {
+            Some(op) => {
+                let s = op.step(dt, &pose);
+                if !s.holding
+                    && let GripPhase::Holding(_) = self.phase
+                {
+                    self.phase = GripPhase::LetGo(now);
+                }
+                s.wrench
+            }
+            None => Wrench::zeros(),
+        };
+        self.truth = hand + self.sawyer.load_wrench_in(&self.cfg.hand_to_sensor);
+        self.reading = self.sensor.sample(&self.truth, dt);
+        if now + 1e-9 >= self.next_trace && self.trace.len() < TRACE_CAPACITY {
+            self.next_trace += self.cfg.trace_period.max(1e-3);
+            let sample = self.truth_sample(&pose, &hand);
+            self.trace.push(sample);
+        }
+    }
+
+    fn truth_sample(&self, pose: &Isometry3<f64>, hand_wrench: &Wrench) -> TruthSample {
+        let now = self.sawyer.time();
+        let grip_point = (pose * Point3::from(self.cfg.operator.grip_offset)).coords;
+        let (hand, holding) = match &self.operator {
+            Some(op) => (op.hand().0, matches!(self.phase, GripPhase::Holding(_))),
+            None => (grip_point, false),
+        };
+        let rpy = rpy_from_rotation(pose.rotation.to_rotation_matrix().matrix());
+        TruthSample {
+            time: now,
+            since_grip: self.gripped_at.map_or(-1.0, |t| now - t),
+            grip: [grip_point.x, grip_point.y, grip_point.z],
+            hand: [hand.x, hand.y, hand.z],
+            rpy: [rpy.x, rpy.y, rpy.z],
+            dq_norm: self.sawyer.dq().norm(),
+            force: hand_wrench.fixed_rows::<3>(0).norm(),
+            holding,
+        }
+    }
+}
+
+/// A [`TransportWorld`] shared by the Sawyer emulator (as its [`SawyerPhysics`], which steps
+/// it) and the Net F/T emulator (as its [`ForceSource`], which reads it).
+#[derive(Debug, Clone)]
+pub struct SharedTransportWorld(Arc<Mutex<TransportWorld>>);
+
+impl SharedTransportWorld {
+    /// Wraps a new scene.
+    pub fn new(cfg: TransportWorldConfig) -> Self {
+        Self(Arc::new(Mutex::new(TransportWorld::new(cfg))))
+    }
+
+    /// Locks the scene (a poisoned lock is recovered: the world has no invariants a panic in a
+    /// reader could break).
+    pub fn lock(&self) -> MutexGuard<'_, TransportWorld> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// A copy of the ground-truth trace.
+    pub fn trace(&self) -> Vec<TruthSample> {
+        self.lock().trace().to_vec()
+    }
+}
+
+impl SawyerPhysics for SharedTransportWorld {
+    fn step(&mut self, dt: f64, target: &JointTarget) {
+        self.lock().step(dt, target);
+    }
+
+    fn measure(&self) -> JointMeasurement {
+        SawyerPhysics::measure(&self.lock().sawyer)
+    }
+}
+
+/// The Net F/T emulator reads the world's latest sensor output; the emulator's clock `t` is
+/// ignored (the world advances with the Sawyer's physics tick).
+impl ForceSource for SharedTransportWorld {
+    fn wrench(&mut self, _t: f64) -> [f64; 6] {
+        let w = self.lock().reading();
+        [w[0], w[1], w[2], w[3], w[4], w[5]]
+    }
+}
+
+/// The Franka emulator's physics is the rigid-body [`PandaWorld`]. The emulator hands over
+/// τ_c = τ_d + τ_f + τ_g with τ_g from [`FrankaPhysics::gravity_compensation`] at the current
+/// q; the adapter removes that τ_g again and lets the world add its own nominal gravity
+/// compensation at every integration stage (more exact than one value held for 1 ms).
+/// Friction compensation is the world's own Gaz model at the current dq. A step the world
+/// refuses (non-finite torque, divergence) leaves the arm where it is and is counted.
+#[derive(Debug, Clone)]
+pub struct PandaPhysics {
+    world: PandaWorld,
+    refused_steps: u64,
+}
+
+impl PandaPhysics {
+    /// A Panda world (gravity compensation on, as the robot does it).
+    pub fn new(cfg: PandaWorldConfig) -> Self {
+        Self {
+            world: PandaWorld::new(PandaWorldConfig {
+                gravity_compensation: true,
+                ..cfg
+            }),
+            refused_steps: 0,
+        }
+    }
+
+    /// The world.
+    pub fn world(&self) -> &PandaWorld {
+        &self.world
+    }
+
+    /// Steps the world refused so far.
+    pub fn refused_steps(&self) -> u64 {
+        self.refused_steps
+    }
+}
+
+impl Default for PandaPhysics {
+    fn default() -> Self {
+        Self::new(PandaWorldConfig::default())
+    }
+}
+
+fn franka_array(j: &Joints) -> FrankaJoints {
+    array(j)
+}
+
+impl FrankaPhysics for PandaPhysics {
+    fn reset(&mut self, q: FrankaJoints) {
+        self.world.set_state(&joints(&q), &Joints::zeros());
+    }
+
+    fn step(&mut self, tau_motor: &FrankaJoints, dt: f64) {
+        let tau_d = joints(tau_motor) - self.world.gravity_nominal();
+        if self.world.step(&tau_d, dt).is_err() {
+            self.refused_steps += 1;
+        }
+    }
+
+    fn q(&self) -> FrankaJoints {
+        franka_array(self.world.q())
+    }
+
+    fn dq(&self) -> FrankaJoints {
+        franka_array(self.world.dq())
+    }
+
+    fn gravity_compensation(&self) -> FrankaJoints {
+        franka_array(&self.world.gravity_nominal())
+    }
+
+    fn friction_compensation(&self) -> FrankaJoints {
+        if self.world.config().friction {
+            franka_array(&controllers::model::panda::Panda::friction(self.world.dq()))
+        } else {
+            [0.0; 7]
+        }
+    }
+}

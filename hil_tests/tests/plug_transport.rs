@@ -1,0 +1,74 @@
+//! The transport scene closed loop without wires: paper B's controller at 20 ms on the
+//! [`TransportWorld`] stepped at 1 ms, as the emulators would step it. Fast (simulated time),
+//! so it pins the scene's physics (spring sign, reach of the path, 73 Hz chain) independently
+//! of the sockets; `bridge/tests/scenario_transport.rs` runs the same scene over the wires.
+
+use controllers::transport::{TransportController, TransportInput, TransportParams};
+use drivers::sawyer::JointTarget;
+use hil_tests::plug::{GripPhase, TransportWorld, TransportWorldConfig};
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+#[test]
+fn the_transport_controller_follows_the_guiding_hand_offline() {
+    let mut world = TransportWorld::new(TransportWorldConfig::default());
+    let params = TransportParams::experiment1();
+    let mut ctl = TransportController::new(params);
+    let mut target = JointTarget::Velocity([0.0; 7]);
+    // The run biases the sensor before the hand grips: the tool load's weight reads zero.
+    let bias = world.reading();
+    let mut max_dev = 0.0f64;
+    for _ in 0..(128.0 / 0.02) as usize {
+        for _ in 0..20 {
+            world.step(0.001, &target);
+        }
+        let s = world.sawyer();
+        let w = world.reading() - bias;
+        let out = ctl.step(&TransportInput {
+            dt: 0.02,
+            q: *s.q(),
+            dq: *s.dq(),
+            wrench: [w[0], w[1], w[2], w[3], w[4], w[5]],
+        });
+        let d = out.diagnostics;
+        max_dev = max_dev
+            .max(wrap(d.rpy[0] - params.roll.reference).abs())
+            .max(wrap(d.rpy[1] - params.pitch.reference).abs());
+        let v = out.dq_command;
+        target = JointTarget::Velocity([v[0], v[1], v[2], v[3], v[4], v[5], v[6]]);
+    }
+    let GripPhase::LetGo(let_go) = world.phase() else {
+        panic!("the hand should have let go: {:?}", world.phase());
+    };
+    let tr = world.trace();
+    let held: Vec<_> = tr.iter().filter(|s| s.holding).collect();
+    let tool_path: f64 = held.windows(2).map(|p| dist(&p[1].grip, &p[0].grip)).sum();
+    let hand_path: f64 = held.windows(2).map(|p| dist(&p[1].hand, &p[0].hand)).sum();
+    let worst = held
+        .iter()
+        .map(|s| dist(&s.grip, &s.hand))
+        .fold(0.0, f64::max);
+    let last = held.last().unwrap();
+    // After letting go, the tool comes to rest: displacement over the last 3 s.
+    let after: Vec<_> = tr.iter().filter(|s| s.time > let_go + 1.0).collect();
+    let drift = dist(&after.first().unwrap().grip, &after.last().unwrap().grip);
+    println!(
+        "max roll/pitch deviation {:.3}°, tool path {tool_path:.2} m (hand {hand_path:.2} m), worst offset {worst:.3} m, final offset {:.3} m, drift after let-go {drift:.4} m",
+        max_dev.to_degrees(),
+        dist(&last.grip, &last.hand)
+    );
+    assert!(max_dev.to_degrees() < 1.0, "roll/pitch left the 1° band");
+    assert!(
+        dist(&last.grip, &last.hand) < 0.02,
+        "the tool did not follow"
+    );
+    assert!(worst < 0.05, "the tool lagged {worst} m behind the hand");
+    assert!(tool_path > 0.9 * hand_path && tool_path < 1.5 * hand_path);
+    assert!(drift < 0.005, "the tool still moves after the hand let go");
+}
