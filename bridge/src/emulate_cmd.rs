@@ -1,6 +1,9 @@
 //! `bridge emulate franka|netft|sawyer`: runs one device emulator until Ctrl-C — the Franka
 //! robot (arm on TCP 1337 + UDP, optionally the hand on TCP 1338), the ATI Net F/T, or the
 //! Sawyer behind the project's UDP interface (`crate::emulate_sensors`).
+//! `bridge emulate all --config FILE`: every emulator a `bridge run` configuration talks to, in
+//! one process, on the emulated world (for transport: the Sawyer and the Net F/T on
+//! `hil_tests::plug::TransportWorld`, see [`crate::demo::start_transport_emulators`]).
 
 use std::net::IpAddr;
 
@@ -23,6 +26,71 @@ pub enum EmulateTarget {
     Mti(crate::xsens_cmd::MtiEmulateArgs),
     /// Xsens Awinda station or dongle with MTws on a pseudo-terminal (Xbus serial).
     Mtw(crate::xsens_cmd::MtwEmulateArgs),
+    /// Every device of a `bridge run` configuration, on the emulated world (transport: the
+    /// Sawyer and the Net F/T, with the guiding hand), at the configuration's addresses.
+    All(AllArgs),
+}
+
+/// Options of `bridge emulate all`.
+#[derive(Debug, Clone, Args)]
+pub struct AllArgs {
+    /// The `bridge run` configuration whose devices to emulate.
+    #[arg(long)]
+    pub config: std::path::PathBuf,
+    /// Duration of the operator's path in s (default 120; the hand grips 1 s after the first
+    /// velocity command).
+    #[arg(long)]
+    pub path_seconds: Option<f64>,
+    /// Seed of the operator's tremor and the sensor noise.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
+}
+
+/// Runs the emulators of `args.config` until Ctrl-C or `--duration`; prints their counters and
+/// the world's phase as JSON.
+pub fn run_all(args: &AllArgs) -> anyhow::Result<()> {
+    use anyhow::Context as _;
+    let loaded = crate::config::load(&args.config)?;
+    let world = crate::demo::transport_world_config(
+        loaded.config.transport(),
+        args.path_seconds,
+        args.seed,
+    )?;
+    let rt = tokio::runtime::Runtime::new()?;
+    rt.block_on(async {
+        let emu = crate::demo::start_transport_emulators(&loaded.config, world, false).await?;
+        eprintln!(
+            "emulate all ({}): Sawyer udp {}, Net F/T RDT udp {}, TCP {}, HTTP {}; the hand grips 1 s after the first velocity command (Ctrl-C to stop)",
+            loaded.path,
+            emu.sawyer.addr(),
+            emu.netft.as_ref().map_or_else(String::new, |n| n.rdt_addr().to_string()),
+            emu.netft.as_ref().map_or_else(String::new, |n| n.tcp_addr().to_string()),
+            emu.netft.as_ref().map_or_else(String::new, |n| n.http_addr().to_string()),
+        );
+        match args.duration {
+            Some(s) if s.is_finite() && s >= 0.0 => {
+                tokio::select! {
+                    () = tokio::time::sleep(std::time::Duration::from_secs_f64(s)) => {}
+                    r = tokio::signal::ctrl_c() => r.context("waiting for Ctrl-C")?,
+                }
+            }
+            Some(s) => anyhow::bail!("--duration must be a non-negative number, got {s}"),
+            None => tokio::signal::ctrl_c().await.context("waiting for Ctrl-C")?,
+        }
+        let phase = emu.world.lock().world.phase();
+        println!(
+            "{}",
+            serde_json::json!({
+                "sawyer": emu.sawyer.stats(),
+                "netft": emu.netft.as_ref().map(|n| n.stats()),
+                "world_phase": format!("{phase:?}"),
+            })
+        );
+        Ok(())
+    })
 }
 
 /// Options of `bridge emulate franka`.
@@ -130,5 +198,6 @@ pub fn run(target: EmulateTarget) -> anyhow::Result<()> {
         }
         EmulateTarget::Mti(args) => crate::xsens_cmd::run_emulate_mti(args),
         EmulateTarget::Mtw(args) => crate::xsens_cmd::run_emulate_mtw(args),
+        EmulateTarget::All(args) => run_all(&args),
     }
 }

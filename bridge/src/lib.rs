@@ -4,6 +4,7 @@ pub mod capture;
 pub mod capture_serial;
 pub mod config;
 pub mod decode;
+pub mod demo;
 pub mod emulate_cmd;
 pub mod emulate_sensors;
 pub mod inspect;

@@ -67,6 +67,12 @@ enum Command {
         #[arg(long)]
         capture: Option<std::path::PathBuf>,
     },
+    /// Paper B's transport experiments closed loop on localhost: world, emulators and the
+    /// bridge in one process; exit 0 only if the run met the scenario's outcomes.
+    Demo {
+        #[command(subcommand)]
+        scenario: DemoScenario,
+    },
     /// Re-run the controller on a capture's recorded inputs and check every output bit for bit
     /// (exit 0: all match, 1: mismatch, 2: unreadable capture).
     Replay {
@@ -81,6 +87,31 @@ enum Command {
         /// The capture (.mcap).
         file: std::path::PathBuf,
         /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum DemoScenario {
+    /// Cooperative transport on the emulated Sawyer (paper B §8.3).
+    Transport {
+        /// Paper B experiment: 1 (roll 180°, pitch 0, yaw guided) or 2 (roll 210°, yaw 0).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+        experiment: u8,
+        /// Duration of the operator's path in s (default 120, as in paper B Fig. 13).
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Directory for the capture and the figures.
+        #[arg(long, default_value = "target/demo")]
+        out: std::path::PathBuf,
+        /// A configuration instead of the built-in one (its addresses are replaced).
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+        /// Seed of the operator's tremor and the sensor noise.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// Print the report as JSON after the table.
         #[arg(long)]
         json: bool,
     },
@@ -161,6 +192,37 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let report = bridge::run::run_file(&config, opts)?;
             println!("{}", report.summary_text());
             Ok(ExitCode::from(report.exit_code()))
+        }
+        Command::Demo {
+            scenario:
+                DemoScenario::Transport {
+                    experiment,
+                    seconds,
+                    out,
+                    config,
+                    seed,
+                    json,
+                },
+        } => {
+            let report = bridge::demo::transport(&bridge::demo::DemoOptions {
+                experiment,
+                config,
+                seconds,
+                out,
+                seed,
+                // The single place the demo's figures get drawn: `bridge plot`'s entry point.
+                plot: None,
+                ..bridge::demo::DemoOptions::default()
+            })?;
+            println!("{}", report.table());
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            }
+            Ok(if report.passed() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
         }
         Command::Replay { file, json } => {
             let report = bridge::replay::replay_file(&file)?;

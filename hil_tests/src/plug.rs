@@ -152,11 +152,72 @@ pub fn reachable_transport_path() -> TransportConfig {
             wp(0.3, -0.3, 0.0, 0.0, 3.0),
             wp(0.0, -0.55, 0.15, 0.0, 4.0),
             wp(-0.05, 0.15, 0.25, 0.5, 4.0),
-            wp(-0.6, 0.5, 0.2, 0.5, 3.0),
-            wp(-0.1, 0.3, 0.05, -0.3, 4.0),
+            wp(-0.6, 0.5, 0.2, 0.9, 3.0),
+            wp(-0.1, 0.3, 0.05, 0.3, 4.0),
             wp(0.0, 0.0, 0.0, 0.0, 3.0),
         ],
         ..TransportConfig::default()
+    }
+}
+
+/// A start configuration near `q0` whose sensor frame has the roll-pitch-yaw `rpy` (entries
+/// `None` keep q0's angle) at q0's position: the "smooth continuous control" that paper B
+/// §8.2 vii) uses to start inside the allowed region, here damped least squares on the pose.
+/// Returns `None` if it does not converge to 1e-9 rad and 1e-6 m.
+pub fn start_configuration(
+    q0: &Joints,
+    hand_to_sensor: &Isometry3<f64>,
+    rpy: [Option<f64>; 3],
+) -> Option<Joints> {
+    let pose0 = controllers::model::sawyer::tool_kinematics(q0, hand_to_sensor).0;
+    let now = rpy_from_rotation(pose0.rotation.to_rotation_matrix().matrix());
+    let goal = nalgebra::Rotation3::from_euler_angles(
+        rpy[0].unwrap_or(now.x),
+        rpy[1].unwrap_or(now.y),
+        rpy[2].unwrap_or(now.z),
+    );
+    let limits = controllers::model::sawyer::limits();
+    let mut q = *q0;
+    for _ in 0..500 {
+        let (pose, jb, _) = controllers::model::sawyer::tool_kinematics(&q, hand_to_sensor);
+        let dp = pose0.translation.vector - pose.translation.vector;
+        let dr = (goal * pose.rotation.to_rotation_matrix().inverse()).scaled_axis();
+        if dp.norm() < 1e-6 && dr.norm() < 1e-9 {
+            return Some(q);
+        }
+        let e = nalgebra::SVector::<f64, 6>::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z);
+        let jjt = jb * jb.transpose() + nalgebra::Matrix6::identity() * 1e-4;
+        let step = jb.transpose() * jjt.try_inverse()? * e;
+        // At most 0.2 rad per iteration keeps the linearisation honest.
+        let scale = (0.2 / step.amax()).min(1.0);
+        q = limits.clamp_position(&(q + step * scale));
+    }
+    None
+}
+
+impl TransportWorldConfig {
+    /// The world a transport controller with `params` runs against: the sensor where the
+    /// controller's mount says, and the Sawyer starting at the controller's `q0` turned to the
+    /// references of the enabled Level 1 constraints (paper B §8.2 vii: "initialized in the
+    /// allowed region"; [`start_configuration`]). `None` if no such configuration is found.
+    pub fn for_controller(params: &controllers::transport::TransportParams) -> Option<Self> {
+        let mut w = Self::default();
+        let m = &params.sensor;
+        w.hand_to_sensor = Isometry3::from_parts(
+            nalgebra::Translation3::new(m.translation[0], m.translation[1], m.translation[2]),
+            nalgebra::UnitQuaternion::from_euler_angles(
+                m.rotation_rpy[0],
+                m.rotation_rpy[1],
+                m.rotation_rpy[2],
+            ),
+        );
+        let pick = |c: &controllers::transport::AngleConstraint| c.enabled.then_some(c.reference);
+        w.sawyer.q0 = start_configuration(
+            &Joints::from(params.q0),
+            &w.hand_to_sensor,
+            [pick(&params.roll), pick(&params.pitch), pick(&params.yaw)],
+        )?;
+        Some(w)
     }
 }
 
@@ -259,7 +320,7 @@ impl TransportWorld {
 
     /// The sensor frame's pose in the base now.
     pub fn sensor_pose(&self) -> Isometry3<f64> {
-        self.sawyer.tool_kinematics(&self.cfg.hand_to_sensor).0
+        self.sawyer.hand_pose() * self.cfg.hand_to_sensor
     }
 
     /// The latest sensor output (noise and 73 Hz low-pass applied), sensor axes, N and N·m.
@@ -344,34 +405,61 @@ impl TransportWorld {
 
 /// A [`TransportWorld`] shared by the Sawyer emulator (as its [`SawyerPhysics`], which steps
 /// it) and the Net F/T emulator (as its [`ForceSource`], which reads it).
+/// Every grip-phase change is stamped with [`drivers::netft::mono_ns`], the clock the drivers
+/// stamp samples with, so that a run's records can be aligned with the world's script.
 #[derive(Debug, Clone)]
-pub struct SharedTransportWorld(Arc<Mutex<TransportWorld>>);
+pub struct SharedTransportWorld(Arc<Mutex<Stamped>>);
+
+/// The scene and the monotonic times of its phase changes.
+#[derive(Debug)]
+pub struct Stamped {
+    /// The scene.
+    pub world: TransportWorld,
+    /// When the hand gripped ([`drivers::netft::mono_ns`]).
+    pub gripped_mono_ns: Option<u64>,
+    /// When the hand let go.
+    pub let_go_mono_ns: Option<u64>,
+}
 
 impl SharedTransportWorld {
     /// Wraps a new scene.
     pub fn new(cfg: TransportWorldConfig) -> Self {
-        Self(Arc::new(Mutex::new(TransportWorld::new(cfg))))
+        Self(Arc::new(Mutex::new(Stamped {
+            world: TransportWorld::new(cfg),
+            gripped_mono_ns: None,
+            let_go_mono_ns: None,
+        })))
     }
 
     /// Locks the scene (a poisoned lock is recovered: the world has no invariants a panic in a
     /// reader could break).
-    pub fn lock(&self) -> MutexGuard<'_, TransportWorld> {
+    pub fn lock(&self) -> MutexGuard<'_, Stamped> {
         self.0.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     /// A copy of the ground-truth trace.
     pub fn trace(&self) -> Vec<TruthSample> {
-        self.lock().trace().to_vec()
+        self.lock().world.trace().to_vec()
     }
 }
 
 impl SawyerPhysics for SharedTransportWorld {
     fn step(&mut self, dt: f64, target: &JointTarget) {
-        self.lock().step(dt, target);
+        let mut g = self.lock();
+        g.world.step(dt, target);
+        match g.world.phase() {
+            GripPhase::Holding(_) if g.gripped_mono_ns.is_none() => {
+                g.gripped_mono_ns = Some(drivers::netft::mono_ns());
+            }
+            GripPhase::LetGo(_) if g.let_go_mono_ns.is_none() => {
+                g.let_go_mono_ns = Some(drivers::netft::mono_ns());
+            }
+            _ => {}
+        }
     }
 
     fn measure(&self) -> JointMeasurement {
-        SawyerPhysics::measure(&self.lock().sawyer)
+        SawyerPhysics::measure(&self.lock().world.sawyer)
     }
 }
 
@@ -379,7 +467,7 @@ impl SawyerPhysics for SharedTransportWorld {
 /// ignored (the world advances with the Sawyer's physics tick).
 impl ForceSource for SharedTransportWorld {
     fn wrench(&mut self, _t: f64) -> [f64; 6] {
-        let w = self.lock().reading();
+        let w = self.lock().world.reading();
         [w[0], w[1], w[2], w[3], w[4], w[5]]
     }
 }

@@ -17,18 +17,32 @@ fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
 
 #[test]
 fn the_transport_controller_follows_the_guiding_hand_offline() {
-    let mut world = TransportWorld::new(TransportWorldConfig::default());
+    let mut cfg = TransportWorldConfig::default();
+    if let Ok(v) = std::env::var("SEED") {
+        cfg.seed = v.parse().unwrap();
+    }
+    let mut world = TransportWorld::new(cfg);
     let params = TransportParams::experiment1();
     let mut ctl = TransportController::new(params);
     let mut target = JointTarget::Velocity([0.0; 7]);
     // The run biases the sensor before the hand grips: the tool load's weight reads zero.
     let bias = world.reading();
     let mut max_dev = 0.0f64;
+    let limits = controllers::model::sawyer::limits();
+    let mut margin = f64::INFINITY;
     for _ in 0..(128.0 / 0.02) as usize {
         for _ in 0..20 {
             world.step(0.001, &target);
         }
         let s = world.sawyer();
+        for j in 0..7 {
+            margin = margin
+                .min(s.q()[j] - limits.q_min[j])
+                .min(limits.q_max[j] - s.q()[j]);
+        }
+        if std::env::var("V").is_ok() && (s.time() * 50.0).round() as u64 % 100 == 0 {
+            println!("t {:.0} q {:.0?}", s.time(), s.q().map(f64::to_degrees).as_slice());
+        }
         let w = world.reading() - bias;
         let out = ctl.step(&TransportInput {
             dt: 0.02,
@@ -40,6 +54,9 @@ fn the_transport_controller_follows_the_guiding_hand_offline() {
         max_dev = max_dev
             .max(wrap(d.rpy[0] - params.roll.reference).abs())
             .max(wrap(d.rpy[1] - params.pitch.reference).abs());
+        if std::env::var("V").is_ok() && (wrap(d.rpy[0] - params.roll.reference).abs().max(wrap(d.rpy[1] - params.pitch.reference).abs())).to_degrees() > 1.0 {
+            println!("dev t {:.2} rpy {:.3?} a1 {:?} phi1 {:.4?} ranks {:?} l1 {:.3?}", world.sawyer().time(), d.rpy.map(f64::to_degrees), d.active1, d.phi1, d.level_rank, d.level_ddq[0]);
+        }
         let v = out.dq_command;
         target = JointTarget::Velocity([v[0], v[1], v[2], v[3], v[4], v[5], v[6]]);
     }
@@ -63,6 +80,9 @@ fn the_transport_controller_follows_the_guiding_hand_offline() {
         max_dev.to_degrees(),
         dist(&last.grip, &last.hand)
     );
+    println!("closest approach to a joint limit {margin:.3} rad");
+    // The bridge's supervisor stops 0.05 rad before a limit.
+    assert!(margin > 0.1, "the path drives a joint to {margin} rad of its limit");
     assert!(max_dev.to_degrees() < 1.0, "roll/pitch left the 1° band");
     assert!(
         dist(&last.grip, &last.hand) < 0.02,

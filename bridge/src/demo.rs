@@ -1,0 +1,806 @@
+//! `bridge demo transport`: paper B's cooperative transport (§8.3, experiments 1 and 2) closed
+//! loop over the real wires on localhost, in one process tree: the emulated world
+//! (`hil_tests::plug::TransportWorld`: Sawyer, spring-coupled guiding hand, F/T signal chain),
+//! the Sawyer and Net F/T emulators on ephemeral ports, and `bridge run` itself. It shows
+//! progress and live figures, writes the capture, prints a summary table, and passes only if the
+//! run met the scenario's outcomes (computed from the capture and the world's ground truth).
+//!
+//! [`start_transport_emulators`] is shared with `bridge emulate all`.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context as _, Result, bail};
+use controllers::transport::TransportParams;
+use drivers::netft::{NetFtEmulator, NetFtEmulatorConfig};
+use drivers::sawyer::{SawyerEmulator, SawyerEmulatorConfig};
+use hil_tests::plug::{
+    SharedTransportWorld, TransportWorldConfig, TruthSample, netft_passthrough_model,
+};
+use prost::Message as _;
+use serde::Serialize;
+
+use crate::capture::pb;
+use crate::config::{Config, LoadedConfig, RobotConfig};
+use crate::run::{RunOptions, RunReport};
+use crate::safety::{Input, StopReason};
+
+/// The configuration of experiment 1 (`configs/transport-sawyer-emulated.toml`).
+pub const EXPERIMENT1_CONFIG: &str = include_str!("../../configs/transport-sawyer-emulated.toml");
+/// The configuration of experiment 2 (`configs/transport-sawyer-emulated-exp2.toml`).
+pub const EXPERIMENT2_CONFIG: &str =
+    include_str!("../../configs/transport-sawyer-emulated-exp2.toml");
+
+/// Draws the figures of a capture into a directory and returns the files written: the one
+/// place `bridge demo` hands its capture to the plotter (`bridge plot`), when one is given.
+pub type PlotHook = fn(capture: &Path, out_dir: &Path) -> Result<Vec<PathBuf>>;
+
+/// A fault to inject during the demo.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DemoFault {
+    /// The Net F/T emulator goes silent this long (s) after the hand gripped.
+    NetftStall(f64),
+}
+
+/// Options of `bridge demo transport`.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    /// Paper B experiment 1 or 2 (chooses the embedded configuration).
+    pub experiment: u8,
+    /// A configuration file instead of the embedded one (addresses are replaced by the demo's).
+    pub config: Option<PathBuf>,
+    /// Duration of the operator's path (s); default 120 (paper B Fig. 13's walk).
+    pub seconds: Option<f64>,
+    /// Directory for the capture and the figures.
+    pub out: PathBuf,
+    /// Print progress and live figures every few seconds.
+    pub progress: bool,
+    /// Install the Ctrl-C handler of `bridge run`.
+    pub handle_signals: bool,
+    /// Fault injection (none: the nominal scenario).
+    pub fault: Option<DemoFault>,
+    /// Seed of the operator's tremor and the sensor noise.
+    pub seed: u64,
+    /// The plotter, once one exists.
+    pub plot: Option<PlotHook>,
+}
+
+impl Default for DemoOptions {
+    fn default() -> Self {
+        Self {
+            experiment: 1,
+            config: None,
+            seconds: None,
+            out: PathBuf::from("target/demo"),
+            progress: true,
+            handle_signals: true,
+            fault: None,
+            seed: 7,
+            plot: None,
+        }
+    }
+}
+
+/// The emulators of a transport configuration, running on the world.
+#[derive(Debug)]
+pub struct TransportEmulators {
+    /// The shared scene (ground truth).
+    pub world: SharedTransportWorld,
+    /// The Sawyer emulator (physics: the world).
+    pub sawyer: SawyerEmulator,
+    /// The Net F/T emulator (force source: the world); `None` after a stall was injected.
+    pub netft: Option<NetFtEmulator>,
+}
+
+/// The world a transport configuration runs against
+/// ([`TransportWorldConfig::for_controller`]), with the operator's whole script (moves and
+/// pauses) lasting `path_seconds` (default 120 s, at least 10 s).
+pub fn transport_world_config(
+    params: &TransportParams,
+    path_seconds: Option<f64>,
+    seed: u64,
+) -> Result<TransportWorldConfig> {
+    if let Some(s) = path_seconds
+        && !(s.is_finite() && s >= 10.0)
+    {
+        bail!("the operator's path needs at least 10 s, got {s}");
+    }
+    let mut w = TransportWorldConfig::for_controller(params)
+        .context("no start configuration inside the allowed orientation region near q0")?;
+    if let Some(s) = path_seconds {
+        // The whole script scales, pauses included, so the hand's speed scales as 1/s.
+        let k = s / w.operator.duration;
+        for p in &mut w.operator.waypoints {
+            p.pause *= k;
+        }
+        w.operator.duration = s;
+    }
+    w.seed = seed;
+    Ok(w)
+}
+
+/// Starts the Sawyer and Net F/T emulators of `cfg` on the world `world_cfg`: on the
+/// configuration's addresses, or on ephemeral loopback ports when `ephemeral`. The world's
+/// [`hil_tests::plug::SensorModel`] applies the noise and the 73 Hz low-pass; the Net F/T
+/// emulator passes the wrench through. Call inside a tokio runtime.
+pub async fn start_transport_emulators(
+    cfg: &Config,
+    world_cfg: TransportWorldConfig,
+    ephemeral: bool,
+) -> Result<TransportEmulators> {
+    let Some(s) = cfg.sawyer() else {
+        bail!("the configuration has no [robot.sawyer]");
+    };
+    let Some(n) = &cfg.sensors.netft else {
+        bail!("the configuration has no [sensors.netft]");
+    };
+    let world = SharedTransportWorld::new(world_cfg);
+    let bind = if ephemeral {
+        SocketAddr::from(([127, 0, 0, 1], 0))
+    } else {
+        s.address
+    };
+    let sawyer = SawyerEmulator::start_with(
+        SawyerEmulatorConfig {
+            bind,
+            command_timeout_s: s.command_timeout_s,
+            ..SawyerEmulatorConfig::default()
+        },
+        Box::new(world.clone()),
+    )
+    .await
+    .with_context(|| format!("starting the Sawyer emulator on {bind}"))?;
+    let port = |p: u16| if ephemeral { 0 } else { p };
+    let netft = NetFtEmulator::start(
+        NetFtEmulatorConfig {
+            bind_ip: if ephemeral {
+                std::net::Ipv4Addr::LOCALHOST.into()
+            } else {
+                n.address
+            },
+            rdt_port: port(n.rdt_port),
+            tcp_port: port(n.tcp_port),
+            http_port: port(n.http_port),
+            rdt_rate_hz: n.rate_hz.unwrap_or(1000),
+            sensor: netft_passthrough_model(),
+            ..NetFtEmulatorConfig::default()
+        },
+        Box::new(world.clone()),
+    )
+    .await
+    .context("starting the Net F/T emulator")?;
+    Ok(TransportEmulators {
+        world,
+        sawyer,
+        netft: Some(netft),
+    })
+}
+
+/// One outcome of the scenario, next to what paper B reports.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Outcome {
+    /// What is checked.
+    pub name: String,
+    /// The bound it is checked against.
+    pub bound: String,
+    /// What paper B reports.
+    pub paper: String,
+    /// What this run measured.
+    pub measured: String,
+    /// Met or not.
+    pub pass: bool,
+}
+
+/// The figures of one transport run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct TransportFigures {
+    /// Controller cycles in the capture.
+    pub cycles: u64,
+    /// Largest |roll − α_ref| over every controller cycle (deg).
+    pub max_roll_dev_deg: f64,
+    /// Largest |pitch − β_ref| (deg).
+    pub max_pitch_dev_deg: f64,
+    /// Largest |yaw − γ_ref| when yaw is constrained (deg).
+    pub max_yaw_dev_deg: Option<f64>,
+    /// Fraction of the held time with a Level 1 constraint active.
+    pub level1_active: f64,
+    /// Fraction of the held time with a Level 2 constraint active.
+    pub level2_active: f64,
+    /// How long the hand held the tool (s).
+    pub held_s: f64,
+    /// Delay that best aligns the tool's path with the hand's (s).
+    pub lag_s: f64,
+    /// Mean distance between the grip point and the hand while held (m).
+    pub mean_offset_m: f64,
+    /// Largest distance between the grip point and the hand while held (m).
+    pub max_offset_m: f64,
+    /// Distance between them when the hand let go (m).
+    pub final_offset_m: f64,
+    /// Path length of the tool while held, on 0.5 s samples (m).
+    pub tool_distance_m: f64,
+    /// Path length of the hand while held, on 0.5 s samples (m).
+    pub hand_distance_m: f64,
+    /// Extent of the tool's path in X, Y, Z (m).
+    pub span_m: [f64; 3],
+    /// Time after the hand let go from which the tool stays at rest (s), if it came to rest.
+    pub rest_after_let_go_s: Option<f64>,
+    /// Largest tool speed (0.2 s windows) from 1 s after the let-go on (m/s).
+    pub speed_after_rest_m_s: f64,
+    /// For a stall: time from the F/T going silent to the safe stop (ms).
+    pub stall_detected_ms: Option<f64>,
+    /// For a stall: time from the F/T going silent to the robot at rest (ms).
+    pub stall_at_rest_ms: Option<f64>,
+}
+
+/// What `bridge demo transport` did.
+#[derive(Debug, Clone, Serialize)]
+pub struct DemoReport {
+    /// Paper B experiment.
+    pub experiment: u8,
+    /// The figures.
+    pub figures: TransportFigures,
+    /// Every outcome.
+    pub outcomes: Vec<Outcome>,
+    /// Why the run ended.
+    pub stop_reason: String,
+    /// RT timing, as `bridge run` prints it.
+    pub run_summary: String,
+    /// The capture.
+    pub capture: PathBuf,
+    /// Figures drawn from the capture.
+    pub plots: Vec<PathBuf>,
+}
+
+impl DemoReport {
+    /// Every outcome met.
+    pub fn passed(&self) -> bool {
+        !self.outcomes.is_empty() && self.outcomes.iter().all(|o| o.pass)
+    }
+
+    /// The summary table.
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "paper B transport, experiment {} — {}\n",
+            self.experiment,
+            if self.passed() { "PASS" } else { "FAIL" }
+        );
+        let w = self
+            .outcomes
+            .iter()
+            .map(|o| o.name.chars().count())
+            .max()
+            .unwrap_or(0);
+        s.push_str(&format!(
+            "  {:<w$}  {:<24}  {:<22}  {:<10}  result\n",
+            "outcome", "measured", "bound", "paper"
+        ));
+        for o in &self.outcomes {
+            s.push_str(&format!(
+                "  {:<w$}  {:<24}  {:<22}  {:<10}  {}\n",
+                o.name,
+                o.measured,
+                o.bound,
+                o.paper,
+                if o.pass { "ok" } else { "FAILED" }
+            ));
+        }
+        let f = &self.figures;
+        s.push_str(&format!(
+            "  tool path {:.2} m (hand {:.2} m), span X {:.2} Y {:.2} Z {:.2} m, held {:.1} s, {} cycles\n  stop: {}\n  capture: {}\n",
+            f.tool_distance_m,
+            f.hand_distance_m,
+            f.span_m[0],
+            f.span_m[1],
+            f.span_m[2],
+            f.held_s,
+            f.cycles,
+            self.stop_reason,
+            self.capture.display()
+        ));
+        for p in &self.plots {
+            s.push_str(&format!("  figure: {}\n", p.display()));
+        }
+        s
+    }
+}
+
+/// One controller cycle as the evaluation needs it.
+#[derive(Debug, Clone, Copy, Default)]
+struct CycleView {
+    mono_ns: u64,
+    rpy: [f64; 3],
+    active1: bool,
+    active2: bool,
+}
+
+/// Reads the controller cycles (`/transport/signals`) of a capture.
+fn read_cycles(path: &Path) -> Result<Vec<CycleView>> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut out = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).context("not an MCAP file")? {
+        let m = m.context("reading the capture")?;
+        if m.channel.topic == "/transport/signals" {
+            let s = pb::Signals::decode(&m.data[..]).context("decoding Signals")?;
+            // proto3 drops zero map values: a missing key is 0.
+            let v = |k: &str| s.values.get(k).copied().unwrap_or(0.0);
+            out.push(CycleView {
+                mono_ns: s.monotonic_ns,
+                rpy: [v("rpy[0]"), v("rpy[1]"), v("rpy[2]")],
+                active1: (0..3).any(|i| v(&format!("active1[{i}]")) != 0.0),
+                active2: (0..2).any(|i| v(&format!("active2[{i}]")) != 0.0),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Writes the world's ground truth (one row per trace sample) as CSV.
+fn write_truth_csv(path: &Path, trace: &[TruthSample]) -> Result<()> {
+    use std::fmt::Write as _;
+    let mut s = String::from(
+        "time_s,since_grip_s,grip_x,grip_y,grip_z,hand_x,hand_y,hand_z,roll,pitch,yaw,dq_norm,force_n,holding\n",
+    );
+    for t in trace {
+        let _ = writeln!(
+            s,
+            "{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.4},{}",
+            t.time,
+            t.since_grip,
+            t.grip[0],
+            t.grip[1],
+            t.grip[2],
+            t.hand[0],
+            t.hand[1],
+            t.hand[2],
+            t.rpy[0],
+            t.rpy[1],
+            t.rpy[2],
+            t.dq_norm,
+            t.force,
+            u8::from(t.holding)
+        );
+    }
+    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Mean distance between the tool at `t` and the hand at `t − lag`, for lags on the trace's grid.
+fn best_lag(held: &[TruthSample], period: f64) -> f64 {
+    let max_shift = (3.0 / period) as usize;
+    let mut best = (f64::INFINITY, 0usize);
+    for k in 0..max_shift.min(held.len() / 2) {
+        let n = held.len() - k;
+        let e: f64 = (0..n)
+            .map(|i| dist(&held[i + k].grip, &held[i].hand))
+            .sum::<f64>()
+            / n as f64;
+        if e < best.0 {
+            best = (e, k);
+        }
+    }
+    best.1 as f64 * period
+}
+
+/// Paper-level bounds of the scenario.
+const ORIENTATION_BOUND_DEG: f64 = 1.0;
+/// The tool must be at rest within this long after the hand lets go (s).
+const REST_WITHIN_S: f64 = 1.0;
+/// "At rest": tool speed over 0.2 s windows below this (m/s). Level 3's conventional SMC term
+/// (u₃⁺ = 1, eq. 42) chatters by about u₃⁺·T_s per cycle; averaged over 0.2 s it cancels.
+const REST_SPEED_M_S: f64 = 0.005;
+/// The tool follows the hand: the largest grip-to-hand distance while held (m). With the
+/// world's 300 N/m spring this is 15 N, beyond the hand's 20 N patience only if the robot stops.
+const FOLLOW_MAX_OFFSET_M: f64 = 0.05;
+
+#[allow(clippy::too_many_arguments)]
+fn evaluate(
+    params: &TransportParams,
+    cycles: &[CycleView],
+    trace: &[TruthSample],
+    trace_period: f64,
+    held_window_ns: Option<(u64, u64)>,
+    let_go_time: Option<f64>,
+) -> TransportFigures {
+    let mut f = TransportFigures {
+        cycles: cycles.len() as u64,
+        ..TransportFigures::default()
+    };
+    for c in cycles {
+        f.max_roll_dev_deg = f
+            .max_roll_dev_deg
+            .max(wrap(c.rpy[0] - params.roll.reference).abs().to_degrees());
+        f.max_pitch_dev_deg = f
+            .max_pitch_dev_deg
+            .max(wrap(c.rpy[1] - params.pitch.reference).abs().to_degrees());
+        if params.yaw.enabled {
+            let d = wrap(c.rpy[2] - params.yaw.reference).abs().to_degrees();
+            f.max_yaw_dev_deg = Some(f.max_yaw_dev_deg.unwrap_or(0.0).max(d));
+        }
+    }
+    if let Some((from, to)) = held_window_ns {
+        let held: Vec<_> = cycles
+            .iter()
+            .filter(|c| c.mono_ns >= from && c.mono_ns <= to)
+            .collect();
+        if !held.is_empty() {
+            let n = held.len() as f64;
+            f.level1_active = held.iter().filter(|c| c.active1).count() as f64 / n;
+            f.level2_active = held.iter().filter(|c| c.active2).count() as f64 / n;
+        }
+    }
+    let held: Vec<TruthSample> = trace.iter().filter(|s| s.holding).copied().collect();
+    if let (Some(first), Some(last)) = (held.first(), held.last()) {
+        f.held_s = last.time - first.time;
+        f.final_offset_m = dist(&last.grip, &last.hand);
+        let offsets: Vec<f64> = held.iter().map(|s| dist(&s.grip, &s.hand)).collect();
+        f.mean_offset_m = offsets.iter().sum::<f64>() / offsets.len() as f64;
+        f.max_offset_m = offsets.iter().copied().fold(0.0, f64::max);
+        // Path lengths on 0.5 s samples: the hand's tremor (and the tool's chatter) would
+        // otherwise add length that is not distance covered.
+        let step = ((0.5 / trace_period).round() as usize).max(1);
+        let coarse: Vec<&TruthSample> = held.iter().step_by(step).collect();
+        f.tool_distance_m = coarse.windows(2).map(|p| dist(&p[1].grip, &p[0].grip)).sum();
+        f.hand_distance_m = coarse.windows(2).map(|p| dist(&p[1].hand, &p[0].hand)).sum();
+        for axis in 0..3 {
+            let (lo, hi) = held.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, s| {
+                (a.0.min(s.grip[axis]), a.1.max(s.grip[axis]))
+            });
+            f.span_m[axis] = hi - lo;
+        }
+        f.lag_s = best_lag(&held, trace_period);
+    }
+    if let Some(t0) = let_go_time {
+        let after: Vec<&TruthSample> = trace.iter().filter(|s| s.time >= t0).collect();
+        let w = ((0.2 / trace_period).round() as usize).max(1);
+        // Windowed speeds, each stamped with its window's end.
+        let speeds: Vec<(f64, f64)> = after
+            .windows(w + 1)
+            .map(|p| {
+                let (a, b) = (p[0], p[w]);
+                (b.time - t0, dist(&a.grip, &b.grip) / (b.time - a.time).max(1e-9))
+            })
+            .collect();
+        f.rest_after_let_go_s = speeds
+            .iter()
+            .rposition(|(_, v)| *v >= REST_SPEED_M_S)
+            .map_or(speeds.first().map(|s| s.0), |i| speeds.get(i + 1).map(|s| s.0));
+        f.speed_after_rest_m_s = speeds
+            .iter()
+            .filter(|(t, _)| *t >= REST_WITHIN_S)
+            .map(|s| s.1)
+            .fold(0.0, f64::max);
+    }
+    f
+}
+
+fn outcomes(
+    params: &TransportParams,
+    f: &TransportFigures,
+    experiment: u8,
+    run: &RunReport,
+    stalled: bool,
+) -> Vec<Outcome> {
+    let mut o = Vec::new();
+    let paper_dev = if experiment == 2 { "≈ 0.5°" } else { "≈ 0.2°" };
+    let mut push = |name: &str, bound: String, paper: &str, measured: String, pass: bool| {
+        o.push(Outcome {
+            name: name.to_owned(),
+            bound,
+            paper: paper.to_owned(),
+            measured,
+            pass,
+        });
+    };
+    let bound = ORIENTATION_BOUND_DEG.min(params.roll.max_deviation.to_degrees());
+    push(
+        "max roll deviation",
+        format!("< {bound:.1}° every cycle"),
+        paper_dev,
+        format!("{:.3}°", f.max_roll_dev_deg),
+        f.max_roll_dev_deg < bound,
+    );
+    push(
+        "max pitch deviation",
+        format!("< {bound:.1}° every cycle"),
+        paper_dev,
+        format!("{:.3}°", f.max_pitch_dev_deg),
+        f.max_pitch_dev_deg < bound,
+    );
+    if let Some(y) = f.max_yaw_dev_deg {
+        push(
+            "max yaw deviation",
+            format!("< {bound:.1}° every cycle"),
+            paper_dev,
+            format!("{y:.3}°"),
+            y < bound,
+        );
+    }
+    if stalled {
+        let detected = f.stall_detected_ms.unwrap_or(f64::INFINITY);
+        let budget_ms = match run.stop_reason {
+            Some(StopReason::StaleInput {
+                input: Input::ForceTorque,
+                budget_ns,
+                ..
+            }) => budget_ns as f64 / 1e6,
+            _ => f64::NAN,
+        };
+        // Budget + one loop period + scheduling slack on a loaded machine (as run_transport).
+        let limit = budget_ms + 50.0;
+        push(
+            "F/T stall → safe stop",
+            format!("≤ {limit:.0} ms (budget {budget_ms:.0})"),
+            "—",
+            format!("{detected:.1} ms"),
+            detected <= limit,
+        );
+        let rest = f.stall_at_rest_ms.unwrap_or(f64::INFINITY);
+        push(
+            "robot at rest after stall",
+            "≤ 1000 ms".into(),
+            "—",
+            format!("{rest:.0} ms"),
+            rest <= 1000.0,
+        );
+        return o;
+    }
+    push(
+        "tool follows the hand",
+        format!("offset ≤ {:.0} mm", FOLLOW_MAX_OFFSET_M * 1e3),
+        "guided",
+        format!(
+            "max {:.1} mm, lag {:.2} s",
+            f.max_offset_m * 1e3,
+            f.lag_s
+        ),
+        f.max_offset_m <= FOLLOW_MAX_OFFSET_M && f.held_s > 0.0,
+    );
+    push(
+        "distance covered",
+        "≥ 90 % of the hand's".into(),
+        "≈ 1 m X, Y",
+        format!(
+            "{:.2} m of {:.2} m",
+            f.tool_distance_m, f.hand_distance_m
+        ),
+        f.tool_distance_m >= 0.9 * f.hand_distance_m && f.hand_distance_m > 0.5,
+    );
+    let rest = f.rest_after_let_go_s.unwrap_or(f64::INFINITY);
+    push(
+        "at rest after let-go",
+        format!("≤ {REST_WITHIN_S:.1} s"),
+        "v → 0",
+        format!("{rest:.2} s"),
+        rest <= REST_WITHIN_S,
+    );
+    push(
+        "level 1 active",
+        "reported".into(),
+        "≈ 10 %",
+        format!("{:.1} %", 100.0 * f.level1_active),
+        true,
+    );
+    push(
+        "level 2 active",
+        "reported".into(),
+        if experiment == 2 { "—" } else { "≈ 65 %" },
+        format!("{:.1} %", 100.0 * f.level2_active),
+        true,
+    );
+    let planned = matches!(
+        run.stop_reason,
+        Some(StopReason::OperatorStop | StopReason::EndOfRun)
+    );
+    push(
+        "run ends without a fault",
+        "planned stop".into(),
+        "—",
+        run.stop_reason
+            .map_or_else(|| "none".to_owned(), |r| r.code().to_owned()),
+        planned,
+    );
+    o
+}
+
+fn load_config(opts: &DemoOptions) -> Result<LoadedConfig> {
+    match &opts.config {
+        Some(p) => Ok(crate::config::load(p)?),
+        None => {
+            let (name, text) = match opts.experiment {
+                1 => ("configs/transport-sawyer-emulated.toml", EXPERIMENT1_CONFIG),
+                2 => (
+                    "configs/transport-sawyer-emulated-exp2.toml",
+                    EXPERIMENT2_CONFIG,
+                ),
+                e => bail!("paper B has experiments 1 and 2, not {e}"),
+            };
+            Ok(LoadedConfig {
+                path: name.to_owned(),
+                text: text.to_owned(),
+                config: crate::config::parse(name, text)?,
+            })
+        }
+    }
+}
+
+/// Runs the transport demo; see the module docs. Errors only when it could not run; a run
+/// that missed an outcome returns a report with [`DemoReport::passed`] false.
+pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
+    let mut loaded = load_config(opts)?;
+    let params = *loaded.config.transport();
+    let world_cfg = transport_world_config(&params, opts.seconds, opts.seed)?;
+    let trace_period = world_cfg.trace_period;
+    let path_s = world_cfg.operator.duration;
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating {}", opts.out.display()))?;
+    let capture = opts
+        .out
+        .join(format!("transport-exp{}.mcap", opts.experiment));
+
+    let io = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("demo-emulators")
+        .enable_all()
+        .build()
+        .context("starting the emulators' runtime")?;
+    let mut emu = io.block_on(start_transport_emulators(
+        &loaded.config,
+        world_cfg,
+        true,
+    ))?;
+    if let RobotConfig::Sawyer(s) = &mut loaded.config.robot {
+        s.address = emu.sawyer.addr();
+    }
+    if let (Some(n), Some(e)) = (&mut loaded.config.sensors.netft, &emu.netft) {
+        n.address = e.rdt_addr().ip();
+        n.rdt_port = e.rdt_addr().port();
+        n.tcp_port = e.tcp_addr().port();
+        n.http_port = e.http_addr().port();
+    }
+    if opts.progress {
+        eprintln!(
+            "demo: experiment {}, operator path {path_s:.0} s; Sawyer emulator {}, Net F/T emulator {}",
+            opts.experiment,
+            emu.sawyer.addr(),
+            emu.netft.as_ref().map_or_else(String::new, |e| e.rdt_addr().to_string()),
+        );
+    }
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let run_opts = RunOptions {
+        seconds: None,
+        stop: Arc::clone(&stop),
+        handle_signals: opts.handle_signals,
+        capture_path: Some(capture.clone()),
+        command_line: format!("bridge demo transport --experiment {}", opts.experiment),
+    };
+    let runner = std::thread::Builder::new()
+        .name("demo-run".into())
+        .spawn(move || crate::run::run(&loaded, run_opts))
+        .context("spawning the run")?;
+
+    let begin = Instant::now();
+    let cap = Duration::from_secs_f64(2.0 * path_s + 30.0);
+    let mut last_progress = Instant::now();
+    let mut stall_at = None;
+    let mut let_go_seen: Option<Instant> = None;
+    while !runner.is_finished() {
+        std::thread::sleep(Duration::from_millis(50));
+        let (phase, sample, since_grip) = {
+            let g = emu.world.lock();
+            let s = g.world.trace().last().copied();
+            (g.world.phase(), s, s.map(|s| s.since_grip))
+        };
+        if let (Some(DemoFault::NetftStall(after)), None) = (opts.fault, stall_at)
+            && since_grip.is_some_and(|t| t >= after)
+            && let Some(mut n) = emu.netft.take()
+        {
+            n.shutdown();
+            stall_at = Some(crate::rt::monotonic_ns());
+            if opts.progress {
+                eprintln!("demo: the Net F/T emulator goes silent now");
+            }
+        }
+        if matches!(phase, hil_tests::plug::GripPhase::LetGo(_)) && let_go_seen.is_none() {
+            let_go_seen = Some(Instant::now());
+        }
+        // Watch the tool come to rest for 3 s after the hand lets go, then stop the run.
+        let done = let_go_seen.is_some_and(|t| t.elapsed() > Duration::from_secs(3));
+        if done || begin.elapsed() > cap {
+            stop.store(true, Ordering::SeqCst);
+        }
+        if opts.progress
+            && last_progress.elapsed() >= Duration::from_secs(5)
+            && let Some(s) = sample
+        {
+            last_progress = Instant::now();
+            eprintln!(
+                "demo: t {:6.1} s  {:>9}  grip→hand {:5.1} mm  force {:4.1} N  roll {:7.2}°  pitch {:5.2}°  yaw {:7.2}°",
+                s.time,
+                match phase {
+                    hil_tests::plug::GripPhase::Holding(_) => "holding",
+                    hil_tests::plug::GripPhase::LetGo(_) => "let go",
+                    _ => "waiting",
+                },
+                dist(&s.grip, &s.hand) * 1e3,
+                s.force,
+                s.rpy[0].to_degrees(),
+                s.rpy[1].to_degrees(),
+                s.rpy[2].to_degrees(),
+            );
+        }
+    }
+    let run = runner
+        .join()
+        .map_err(|_| anyhow::anyhow!("the run thread panicked"))??;
+    // The robot keeps being simulated after the run: let it settle, then read the truth.
+    let at_rest_ms = stall_at.map(|t0| {
+        let deadline = Instant::now() + Duration::from_secs(2);
+        loop {
+            let still = emu.world.lock().world.sawyer().dq().norm() < 1e-3;
+            if still || Instant::now() > deadline {
+                break (crate::rt::monotonic_ns().saturating_sub(t0)) as f64 / 1e6;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    });
+    let (trace, gripped, let_go, let_go_time) = {
+        let g = emu.world.lock();
+        let lt = match g.world.phase() {
+            hil_tests::plug::GripPhase::LetGo(t) => Some(t),
+            _ => None,
+        };
+        (
+            g.world.trace().to_vec(),
+            g.gripped_mono_ns,
+            g.let_go_mono_ns,
+            lt,
+        )
+    };
+    emu.sawyer.shutdown();
+    drop(emu);
+    io.shutdown_timeout(Duration::from_millis(200));
+
+    // drivers stamp with their own monotonic epoch; the capture uses CLOCK_MONOTONIC.
+    let offset = crate::rt::monotonic_ns() as i128 - drivers::netft::mono_ns() as i128;
+    let to_rt = |t: u64| (t as i128 + offset).max(0) as u64;
+    let window = gripped.map(|g| (to_rt(g), let_go.map_or(u64::MAX, to_rt)));
+    let truth_csv = opts
+        .out
+        .join(format!("transport-exp{}-world.csv", opts.experiment));
+    write_truth_csv(&truth_csv, &trace)?;
+    let cycles = read_cycles(&run.capture_path)?;
+    let mut figures = evaluate(&params, &cycles, &trace, trace_period, window, let_go_time);
+    if let Some(t0) = stall_at {
+        figures.stall_detected_ms = run
+            .stop_mono_ns
+            .map(|s| s.saturating_sub(t0) as f64 / 1e6);
+        figures.stall_at_rest_ms = at_rest_ms;
+    }
+    let outcomes = outcomes(&params, &figures, opts.experiment, &run, stall_at.is_some());
+    let plots = match opts.plot {
+        Some(plot) => plot(&run.capture_path, &opts.out)?,
+        None => Vec::new(),
+    };
+    Ok(DemoReport {
+        experiment: opts.experiment,
+        figures,
+        outcomes,
+        stop_reason: run
+            .stop_reason
+            .map_or_else(|| "none".to_owned(), |r| format!("{r} ({})", r.code())),
+        run_summary: run.summary_text(),
+        capture: run.capture_path,
+        plots,
+    })
+}
