@@ -391,8 +391,12 @@ fn best_lag(held: &[TruthSample], period: f64) -> f64 {
     best.1 as f64 * period
 }
 
-/// Paper-level bounds of the scenario.
-const ORIENTATION_BOUND_DEG: f64 = 1.0;
+/// How far past its ±1° band (the constraint's `max_deviation`) an angle may go (deg): the
+/// one-side SMC (eq. 19) only acts once φ = σ + K₁σ̇ > 0, and with T_s = 20 ms and the 30 Hz
+/// servo lag the angle overshoots the boundary by a boundary layer. Paper B reports this
+/// overshoot as the "maximum deviation" (≈ 0.2° in experiment 1; its constraints are active
+/// ≈ 10 % of the time, which they can only be at the boundary). See docs/experiments.md.
+const BOUNDARY_LAYER_DEG: f64 = 0.2;
 /// The tool must be at rest within this long after the hand lets go (s).
 const REST_WITHIN_S: f64 = 1.0;
 /// "At rest": tool speed over 0.2 s windows below this (m/s). Level 3's conventional SMC term
@@ -449,31 +453,44 @@ fn evaluate(
         // otherwise add length that is not distance covered.
         let step = ((0.5 / trace_period).round() as usize).max(1);
         let coarse: Vec<&TruthSample> = held.iter().step_by(step).collect();
-        f.tool_distance_m = coarse.windows(2).map(|p| dist(&p[1].grip, &p[0].grip)).sum();
-        f.hand_distance_m = coarse.windows(2).map(|p| dist(&p[1].hand, &p[0].hand)).sum();
+        f.tool_distance_m = coarse
+            .windows(2)
+            .map(|p| dist(&p[1].grip, &p[0].grip))
+            .sum();
+        f.hand_distance_m = coarse
+            .windows(2)
+            .map(|p| dist(&p[1].hand, &p[0].hand))
+            .sum();
         for axis in 0..3 {
-            let (lo, hi) = held.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, s| {
-                (a.0.min(s.grip[axis]), a.1.max(s.grip[axis]))
-            });
+            let (lo, hi) = held
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |a, s| {
+                    (a.0.min(s.grip[axis]), a.1.max(s.grip[axis]))
+                });
             f.span_m[axis] = hi - lo;
         }
         f.lag_s = best_lag(&held, trace_period);
     }
     if let Some(t0) = let_go_time {
         let after: Vec<&TruthSample> = trace.iter().filter(|s| s.time >= t0).collect();
-        let w = ((0.2 / trace_period).round() as usize).max(1);
-        // Windowed speeds, each stamped with its window's end.
-        let speeds: Vec<(f64, f64)> = after
-            .windows(w + 1)
-            .map(|p| {
-                let (a, b) = (p[0], p[w]);
-                (b.time - t0, dist(&a.grip, &b.grip) / (b.time - a.time).max(1e-9))
-            })
-            .collect();
+        // Speeds over 0.2 s windows of world time, each stamped with its window's end.
+        let mut speeds: Vec<(f64, f64)> = Vec::new();
+        let mut a = 0;
+        for b in after.iter() {
+            while a + 1 < after.len() && b.time - after[a + 1].time >= 0.2 {
+                a += 1;
+            }
+            let span = b.time - after[a].time;
+            if span >= 0.2 {
+                speeds.push((b.time - t0, dist(&after[a].grip, &b.grip) / span));
+            }
+        }
         f.rest_after_let_go_s = speeds
             .iter()
             .rposition(|(_, v)| *v >= REST_SPEED_M_S)
-            .map_or(speeds.first().map(|s| s.0), |i| speeds.get(i + 1).map(|s| s.0));
+            .map_or(speeds.first().map(|s| s.0), |i| {
+                speeds.get(i + 1).map(|s| s.0)
+            });
         f.speed_after_rest_m_s = speeds
             .iter()
             .filter(|(t, _)| *t >= REST_WITHIN_S)
@@ -491,7 +508,11 @@ fn outcomes(
     stalled: bool,
 ) -> Vec<Outcome> {
     let mut o = Vec::new();
-    let paper_dev = if experiment == 2 { "≈ 0.5°" } else { "≈ 0.2°" };
+    let paper_dev = if experiment == 2 {
+        "≈ 0.5°"
+    } else {
+        "≈ 0.2°"
+    };
     let mut push = |name: &str, bound: String, paper: &str, measured: String, pass: bool| {
         o.push(Outcome {
             name: name.to_owned(),
@@ -501,28 +522,22 @@ fn outcomes(
             pass,
         });
     };
-    let bound = ORIENTATION_BOUND_DEG.min(params.roll.max_deviation.to_degrees());
-    push(
-        "max roll deviation",
-        format!("< {bound:.1}° every cycle"),
-        paper_dev,
-        format!("{:.3}°", f.max_roll_dev_deg),
-        f.max_roll_dev_deg < bound,
-    );
-    push(
-        "max pitch deviation",
-        format!("< {bound:.1}° every cycle"),
-        paper_dev,
-        format!("{:.3}°", f.max_pitch_dev_deg),
-        f.max_pitch_dev_deg < bound,
-    );
-    if let Some(y) = f.max_yaw_dev_deg {
+    let angles = [
+        ("roll", &params.roll, f.max_roll_dev_deg),
+        ("pitch", &params.pitch, f.max_pitch_dev_deg),
+        ("yaw", &params.yaw, f.max_yaw_dev_deg.unwrap_or(0.0)),
+    ];
+    for (name, c, dev) in angles {
+        if !c.enabled {
+            continue;
+        }
+        let band = c.max_deviation.to_degrees();
         push(
-            "max yaw deviation",
-            format!("< {bound:.1}° every cycle"),
+            &format!("{name} in its ±{band:.0}° band"),
+            format!("≤ {band:.1}° + {BOUNDARY_LAYER_DEG:.1}°"),
             paper_dev,
-            format!("{y:.3}°"),
-            y < bound,
+            format!("{dev:.3}° ({:+.3}°)", dev - band),
+            dev <= band + BOUNDARY_LAYER_DEG,
         );
     }
     if stalled {
@@ -558,21 +573,14 @@ fn outcomes(
         "tool follows the hand",
         format!("offset ≤ {:.0} mm", FOLLOW_MAX_OFFSET_M * 1e3),
         "guided",
-        format!(
-            "max {:.1} mm, lag {:.2} s",
-            f.max_offset_m * 1e3,
-            f.lag_s
-        ),
+        format!("max {:.1} mm, lag {:.2} s", f.max_offset_m * 1e3, f.lag_s),
         f.max_offset_m <= FOLLOW_MAX_OFFSET_M && f.held_s > 0.0,
     );
     push(
         "distance covered",
         "≥ 90 % of the hand's".into(),
         "≈ 1 m X, Y",
-        format!(
-            "{:.2} m of {:.2} m",
-            f.tool_distance_m, f.hand_distance_m
-        ),
+        format!("{:.2} m of {:.2} m", f.tool_distance_m, f.hand_distance_m),
         f.tool_distance_m >= 0.9 * f.hand_distance_m && f.hand_distance_m > 0.5,
     );
     let rest = f.rest_after_let_go_s.unwrap_or(f64::INFINITY);
@@ -653,11 +661,7 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
         .enable_all()
         .build()
         .context("starting the emulators' runtime")?;
-    let mut emu = io.block_on(start_transport_emulators(
-        &loaded.config,
-        world_cfg,
-        true,
-    ))?;
+    let mut emu = io.block_on(start_transport_emulators(&loaded.config, world_cfg, true))?;
     if let RobotConfig::Sawyer(s) = &mut loaded.config.robot {
         s.address = emu.sawyer.addr();
     }
@@ -672,7 +676,9 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
             "demo: experiment {}, operator path {path_s:.0} s; Sawyer emulator {}, Net F/T emulator {}",
             opts.experiment,
             emu.sawyer.addr(),
-            emu.netft.as_ref().map_or_else(String::new, |e| e.rdt_addr().to_string()),
+            emu.netft
+                .as_ref()
+                .map_or_else(String::new, |e| e.rdt_addr().to_string()),
         );
     }
 
@@ -694,6 +700,8 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
     let mut last_progress = Instant::now();
     let mut stall_at = None;
     let mut let_go_seen: Option<Instant> = None;
+    // World time at which the demo asked the run to stop: the stop ramp is not the scenario.
+    let mut stop_world_time: Option<f64> = None;
     while !runner.is_finished() {
         std::thread::sleep(Duration::from_millis(50));
         let (phase, sample, since_grip) = {
@@ -716,8 +724,9 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
         }
         // Watch the tool come to rest for 3 s after the hand lets go, then stop the run.
         let done = let_go_seen.is_some_and(|t| t.elapsed() > Duration::from_secs(3));
-        if done || begin.elapsed() > cap {
+        if (done || begin.elapsed() > cap) && stop_world_time.is_none() {
             stop.store(true, Ordering::SeqCst);
+            stop_world_time = Some(emu.world.lock().world.sawyer().time());
         }
         if opts.progress
             && last_progress.elapsed() >= Duration::from_secs(5)
@@ -780,11 +789,18 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
         .join(format!("transport-exp{}-world.csv", opts.experiment));
     write_truth_csv(&truth_csv, &trace)?;
     let cycles = read_cycles(&run.capture_path)?;
-    let mut figures = evaluate(&params, &cycles, &trace, trace_period, window, let_go_time);
+    let until = stop_world_time.unwrap_or(f64::INFINITY);
+    let scenario: Vec<TruthSample> = trace.iter().filter(|s| s.time <= until).copied().collect();
+    let mut figures = evaluate(
+        &params,
+        &cycles,
+        &scenario,
+        trace_period,
+        window,
+        let_go_time,
+    );
     if let Some(t0) = stall_at {
-        figures.stall_detected_ms = run
-            .stop_mono_ns
-            .map(|s| s.saturating_sub(t0) as f64 / 1e6);
+        figures.stall_detected_ms = run.stop_mono_ns.map(|s| s.saturating_sub(t0) as f64 / 1e6);
         figures.stall_at_rest_ms = at_rest_ms;
     }
     let outcomes = outcomes(&params, &figures, opts.experiment, &run, stall_at.is_some());

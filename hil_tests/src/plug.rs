@@ -177,7 +177,43 @@ pub fn start_configuration(
         rpy[2].unwrap_or(now.z),
     );
     let limits = controllers::model::sawyer::limits();
-    let mut q = *q0;
+    // j6 turned by ±π reaches the same tool axis with the tool turned half a turn: the first
+    // solution (q0's own j6 first) with 0.6 rad to every limit, else the farthest from them.
+    let margin = |q: &Joints| {
+        (0..7)
+            .map(|j| (q[j] - limits.q_min[j]).min(limits.q_max[j] - q[j]))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let solutions: Vec<Joints> = [0.0, -std::f64::consts::PI, std::f64::consts::PI]
+        .iter()
+        .filter_map(|turn| {
+            let mut seed = *q0;
+            seed[6] += turn;
+            (seed[6] >= limits.q_min[6] && seed[6] <= limits.q_max[6])
+                .then(|| solve_pose(&seed, &pose0, &goal, hand_to_sensor))
+                .flatten()
+        })
+        .collect();
+    solutions
+        .iter()
+        .find(|q| margin(q) >= 0.6)
+        .or_else(|| {
+            solutions
+                .iter()
+                .max_by(|a, b| margin(a).total_cmp(&margin(b)))
+        })
+        .copied()
+}
+
+/// Damped least squares from `seed` to the sensor pose (`position`, `goal` rotation).
+fn solve_pose(
+    seed: &Joints,
+    pose0: &Isometry3<f64>,
+    goal: &nalgebra::Rotation3<f64>,
+    hand_to_sensor: &Isometry3<f64>,
+) -> Option<Joints> {
+    let limits = controllers::model::sawyer::limits();
+    let mut q = *seed;
     for _ in 0..500 {
         let (pose, jb, _) = controllers::model::sawyer::tool_kinematics(&q, hand_to_sensor);
         let dp = pose0.translation.vector - pose.translation.vector;
@@ -376,7 +412,8 @@ impl TransportWorld {
         self.truth = hand + self.sawyer.load_wrench_in(&self.cfg.hand_to_sensor);
         self.reading = self.sensor.sample(&self.truth, dt);
         if now + 1e-9 >= self.next_trace && self.trace.len() < TRACE_CAPACITY {
-            self.next_trace += self.cfg.trace_period.max(1e-3);
+            // After a long step, skip the missed samples rather than crowd them together.
+            self.next_trace = (self.next_trace + self.cfg.trace_period.max(1e-3)).max(now);
             let sample = self.truth_sample(&pose, &hand);
             self.trace.push(sample);
         }

@@ -1,0 +1,109 @@
+//! `bridge emulate all --config FILE` in one process and `bridge run --config FILE` in this
+//! one, as a user would run them in two terminals: the run connects to the emulated Sawyer and
+//! Net F/T at the configuration's addresses, and the world's guiding hand moves the tool.
+
+use std::net::{TcpListener, UdpSocket};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use bridge::capture::pb;
+use bridge::run::{RunOptions, run};
+use bridge::safety::StopReason;
+use prost::Message as _;
+
+fn free_udp() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn free_tcp() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn emulate_all_serves_a_transport_config_that_bridge_run_drives() {
+    let dir = std::env::temp_dir().join(format!("bridge-emulate-all-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = format!(
+        r#"
+[robot.sawyer]
+address = "127.0.0.1:{sawyer}"
+
+[sensors.netft]
+transport = "udp"
+address = "127.0.0.1"
+rdt_port = {rdt}
+tcp_port = {tcp}
+http_port = {http}
+rate_hz = 1000
+
+[controller.transport]
+
+[realtime]
+period_ms = 20.0
+
+[capture]
+channels = ["cycles", "signals", "timing"]
+"#,
+        sawyer = free_udp(),
+        rdt = free_udp(),
+        tcp = free_tcp(),
+        http = free_tcp(),
+    );
+    let file = dir.join("transport.toml");
+    std::fs::write(&file, &text).unwrap();
+    let mut emulators = Command::new(env!("CARGO_BIN_EXE_bridge"))
+        .args(["emulate", "all", "--config"])
+        .arg(&file)
+        .args(["--duration", "12"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("bridge emulate all starts");
+    std::thread::sleep(Duration::from_millis(1500));
+
+    let capture = dir.join("run.mcap");
+    let report = run(
+        &bridge::config::load(&file).unwrap(),
+        RunOptions {
+            seconds: Some(5.0),
+            handle_signals: false,
+            capture_path: Some(capture.clone()),
+            command_line: "test".into(),
+            ..RunOptions::default()
+        },
+    );
+    let _ = emulators.kill();
+    let out = emulators.wait_with_output().unwrap();
+    let report = report.expect("the run connects to the emulators");
+    println!("{}", report.summary_text());
+    assert_eq!(report.stop_reason, Some(StopReason::EndOfRun));
+    assert!(report.cycles > 200, "{} cycles", report.cycles);
+    let _ = out;
+
+    // The hand gripped 1 s after the first command and walked: the tool followed it.
+    let bytes = std::fs::read(&capture).unwrap();
+    let mut positions = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == "/transport/signals" {
+            let s = pb::Signals::decode(&m.data[..]).unwrap();
+            let v = |k: &str| s.values.get(k).copied().unwrap_or(0.0);
+            positions.push([v("position[0]"), v("position[1]"), v("position[2]")]);
+        }
+    }
+    let (a, b) = (positions.first().unwrap(), positions.last().unwrap());
+    let moved = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+    println!(
+        "the tool moved {:.1} mm in {} cycles",
+        moved * 1e3,
+        positions.len()
+    );
+    assert!(moved > 0.01, "the tool moved only {moved} m");
+}

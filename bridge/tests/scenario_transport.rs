@@ -1,0 +1,85 @@
+//! Paper B's transport experiments (§8.3) closed loop over the real wires on localhost, through
+//! `bridge demo transport` (the emulated world, the Sawyer and Net F/T emulators and
+//! `bridge run` in this process): experiment 1 over the full 120 s operator path, experiment 2
+//! over a 60 s path (the same script at twice the hand's speed: the run is real time, and this
+//! keeps the file's cost near 4 min on 2 cores), and the F/T stream stopping mid-run. Each test
+//! prints the summary table with the paper's figures next to the measured ones.
+//!
+//! The runs are real time and share the machine's two cores, so they run one at a time.
+
+use std::sync::Mutex;
+
+use bridge::demo::{DemoFault, DemoOptions, DemoReport, transport};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn run(name: &str, opts: DemoOptions) -> DemoReport {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    let out = std::env::temp_dir().join(format!("bridge-scenario-{name}-{}", std::process::id()));
+    let report = transport(&DemoOptions {
+        out: out.clone(),
+        handle_signals: false,
+        ..opts
+    })
+    .expect("the demo must run");
+    println!("{}", report.table());
+    println!("{}", serde_json::to_string_pretty(&report.figures).unwrap());
+    report
+}
+
+fn assert_passed(report: &DemoReport) {
+    let failed: Vec<_> = report.outcomes.iter().filter(|o| !o.pass).collect();
+    assert!(failed.is_empty(), "outcomes not met: {failed:#?}");
+}
+
+#[test]
+fn experiment_1_roll_pitch_held_while_the_operator_guides_the_tool_for_120_s() {
+    let r = run(
+        "exp1",
+        DemoOptions {
+            experiment: 1,
+            ..DemoOptions::default()
+        },
+    );
+    assert_passed(&r);
+    let f = &r.figures;
+    // The whole 120 s path was walked and the tool covered paper B Fig. 13's area.
+    assert!(f.held_s > 118.0, "held only {} s", f.held_s);
+    assert!(f.span_m[0] > 0.8 && f.span_m[1] > 0.9 && f.span_m[2] > 0.2);
+    assert!(f.max_yaw_dev_deg.is_none(), "yaw is free in experiment 1");
+}
+
+#[test]
+fn experiment_2_roll_210_pitch_0_yaw_0_held_on_a_60_s_path() {
+    let r = run(
+        "exp2",
+        DemoOptions {
+            experiment: 2,
+            seconds: Some(60.0),
+            ..DemoOptions::default()
+        },
+    );
+    assert_passed(&r);
+    assert!(r.figures.max_yaw_dev_deg.is_some(), "yaw is constrained");
+    assert!(r.figures.held_s > 58.0);
+}
+
+#[test]
+fn the_ft_stream_stopping_mid_run_safe_stops_the_sawyer_within_budget() {
+    let r = run(
+        "stall",
+        DemoOptions {
+            experiment: 1,
+            seconds: Some(60.0),
+            fault: Some(DemoFault::NetftStall(5.0)),
+            ..DemoOptions::default()
+        },
+    );
+    assert_passed(&r);
+    assert!(
+        r.stop_reason.contains("stale_input") && r.stop_reason.contains("ForceTorque"),
+        "stop: {}",
+        r.stop_reason
+    );
+    assert!(r.figures.stall_detected_ms.is_some() && r.figures.stall_at_rest_ms.is_some());
+}
