@@ -1,39 +1,33 @@
 #!/usr/bin/env bash
-# The main job, with no hardware: paper B's cooperative-transport controller runs closed loop in
-# `bridge run` (20 ms real-time loop, safety supervisor, MCAP capture) against the project's
-# emulators of the Sawyer (UDP interface, 30 Hz joint-velocity lag) and of the ATI Net F/T
-# (RDT over UDP, calibration over TCP/HTTP), all on 127.0.0.1 and over the real wire formats.
+# The main job, with no hardware: paper B's cooperative-transport experiment (§8.3) closed loop.
+# `bridge demo transport` starts, in one process, the emulated world (Sawyer with its 30 Hz
+# joint-velocity lag, a guiding hand coupled to the tool by a spring that walks a 120 s path,
+# the F/T signal chain with noise and the 73 Hz low-pass), the Sawyer emulator (UDP interface)
+# and the ATI Net F/T emulator (RDT over UDP, calibration over TCP/HTTP) on 127.0.0.1, and
+# `bridge run` (20 ms real-time loop, safety supervisor, MCAP capture) against them over the real
+# wire formats. It prints the paper's outcomes next to the measured ones and exits 0 only if the
+# run met them; then `bridge inspect` summarises the capture and `bridge replay` checks it bit
+# for bit.
 #
-#   bash scripts/demo.sh [SECONDS]        (default 15; capture in target/demo/)
-#
-# The emulated sensor reads only noise here (no operator is scripted yet, issue 7), so the arm
-# holds its home configuration while every layer runs; the run ends with a planned ramp-down,
-# then `bridge inspect` summarises the capture and `bridge replay` checks it bit for bit.
+#   bash scripts/demo.sh [EXPERIMENT] [SECONDS]    (default 1 and 120; capture in target/demo/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-seconds=${1:-15}
+experiment=${1:-1}
+seconds=${2:-120}
 out=target/demo
 mkdir -p "$out"
 cargo build --release -p bridge
 bridge=target/release/bridge
 
-pids=()
-cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; wait 2>/dev/null || true; }
-trap cleanup EXIT
-"$bridge" emulate sawyer --bind 127.0.0.1:45000 & pids+=($!)
-"$bridge" emulate netft --rdt-port 49152 --tcp-port 49151 --http-port 8080 \
-  --noise-force 0.02 --noise-torque 0.001 & pids+=($!)
-sleep 1
-
 set +e
-"$bridge" run --config configs/transport-sawyer-emulated.toml --seconds "$seconds" \
-  --capture "$out/transport.mcap"
+"$bridge" demo transport --experiment "$experiment" --seconds "$seconds" --out "$out"
 rc=$?
 set -e
-[ "$rc" -eq 0 ] || { echo "demo: bridge run exited with $rc (3 = safety stop)"; exit "$rc"; }
-cleanup
-echo "== bridge inspect $out/transport.mcap"
-"$bridge" inspect "$out/transport.mcap"
-echo "== bridge replay $out/transport.mcap (re-runs the controller on the recorded inputs)"
-"$bridge" replay "$out/transport.mcap"
-echo "demo: ok; capture: $out/transport.mcap"
+capture="$out/transport-exp$experiment.mcap"
+[ -f "$capture" ] || { echo "demo: no capture written (exit $rc)"; exit "$rc"; }
+echo "== bridge inspect $capture"
+"$bridge" inspect "$capture"
+echo "== bridge replay $capture (re-runs the controller on the recorded inputs)"
+"$bridge" replay "$capture"
+[ "$rc" -eq 0 ] || { echo "demo: the run missed an outcome (exit $rc)"; exit "$rc"; }
+echo "demo: ok; capture: $capture, world truth: $out/transport-exp$experiment-world.csv"
