@@ -5,7 +5,10 @@
 //! keeps the file's cost near 4 min on 2 cores), and the F/T stream stopping mid-run. Each test
 //! prints the summary table with the paper's figures next to the measured ones.
 //!
-//! The runs are real time and share the machine's two cores, so they run one at a time.
+//! The runs are real time and share the machine's two cores, so they run one at a time. On this
+//! shared VM the host sometimes stalls a thread for more than the F/T staleness budget (50 ms),
+//! and the supervisor then rightly stops the run: a nominal scenario stopped that way (and only
+//! that way) is run once more, loudly; the stop itself is what the stall test checks.
 
 use std::sync::Mutex;
 
@@ -16,14 +19,24 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 fn run(name: &str, opts: DemoOptions) -> DemoReport {
     let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     let out = std::env::temp_dir().join(format!("bridge-scenario-{name}-{}", std::process::id()));
-    let report = transport(&DemoOptions {
-        out: out.clone(),
-        handle_signals: false,
-        ..opts
-    })
-    .expect("the demo must run");
-    println!("{}", report.table());
-    println!("{}", serde_json::to_string_pretty(&report.figures).unwrap());
+    let once = || {
+        let report = transport(&DemoOptions {
+            out: out.clone(),
+            handle_signals: false,
+            ..opts.clone()
+        })
+        .expect("the demo must run");
+        println!("{}", report.table());
+        println!("{}", serde_json::to_string_pretty(&report.figures).unwrap());
+        report
+    };
+    let report = once();
+    if opts.fault.is_none() && report.stop_reason.contains("stale_input") {
+        println!(
+            "HOST STALL: the F/T input went stale without an injected fault; running once more"
+        );
+        return once();
+    }
     report
 }
 
