@@ -391,15 +391,6 @@ fn best_lag(held: &[TruthSample], period: f64) -> f64 {
     best.1 as f64 * period
 }
 
-/// The emulators stand for separate devices, which the host's other load cannot delay: their
-/// threads ask for SCHED_FIFO at priority 10, below the RT loop's. Best effort: without the
-/// privilege they stay normal threads (and a loaded host may then stall the F/T stream).
-fn devices_priority() {
-    let param = libc::sched_param { sched_priority: 10 };
-    // SAFETY: sched_setscheduler reads `param` only; pid 0 is the calling thread.
-    let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-}
-
 /// How far past its ±1° band (the constraint's `max_deviation`) an angle may go (deg): the
 /// one-side SMC (eq. 19) only acts once φ = σ + K₁σ̇ > 0, and with T_s = 20 ms and the 30 Hz
 /// servo lag the angle overshoots the boundary by a boundary layer. Paper B reports this
@@ -415,7 +406,6 @@ const REST_SPEED_M_S: f64 = 0.005;
 /// world's 300 N/m spring this is 15 N, beyond the hand's 20 N patience only if the robot stops.
 const FOLLOW_MAX_OFFSET_M: f64 = 0.05;
 
-#[allow(clippy::too_many_arguments)]
 fn evaluate(
     params: &TransportParams,
     cycles: &[CycleView],
@@ -667,7 +657,6 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
     let io = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("demo-emulators")
-        .on_thread_start(devices_priority)
         .enable_all()
         .build()
         .context("starting the emulators' runtime")?;

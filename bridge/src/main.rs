@@ -214,7 +214,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 plot: None,
                 ..bridge::demo::DemoOptions::default()
             })?;
-            println!("{}", report.table());
+            println!("{}\n{}", report.run_summary, report.table());
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             }
