@@ -63,7 +63,7 @@ channels = ["cycles", "signals", "timing"]
         .args(["emulate", "all", "--config"])
         .arg(&file)
         .args(["--duration", "12"])
-        .stdout(Stdio::piped())
+        .stdout(Stdio::null())
         .spawn()
         .expect("bridge emulate all starts");
     std::thread::sleep(Duration::from_millis(1500));
@@ -80,12 +80,11 @@ channels = ["cycles", "signals", "timing"]
         },
     );
     let _ = emulators.kill();
-    let out = emulators.wait_with_output().unwrap();
+    let _ = emulators.wait();
     let report = report.expect("the run connects to the emulators");
     println!("{}", report.summary_text());
     assert_eq!(report.stop_reason, Some(StopReason::EndOfRun));
     assert!(report.cycles > 200, "{} cycles", report.cycles);
-    let _ = out;
 
     // The hand gripped 1 s after the first command and walked: the tool followed it.
     let bytes = std::fs::read(&capture).unwrap();
