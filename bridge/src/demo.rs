@@ -391,12 +391,15 @@ fn best_lag(held: &[TruthSample], period: f64) -> f64 {
     best.1 as f64 * period
 }
 
-/// How far past its ±1° band (the constraint's `max_deviation`) an angle may go (deg): the
-/// one-side SMC (eq. 19) only acts once φ = σ + K₁σ̇ > 0, and with T_s = 20 ms and the 30 Hz
-/// servo lag the angle overshoots the boundary by a boundary layer. Paper B reports this
-/// overshoot as the "maximum deviation" (≈ 0.2° in experiment 1; its constraints are active
-/// ≈ 10 % of the time, which they can only be at the boundary). See docs/experiments.md.
-const BOUNDARY_LAYER_DEG: f64 = 0.2;
+/// How far past its ±1° band (the constraint's `max_deviation`) an angle may go (deg), per
+/// experiment: the one-side SMC (eq. 19) acts only once φ = σ + K₁σ̇ > 0, and with T_s = 20 ms
+/// and the 30 Hz servo lag the angle overshoots the boundary by a boundary layer. Paper B
+/// reports this overshoot as the "maximum deviation": ≈ 0.2° in experiment 1 (whose roll/pitch
+/// constraints are active ≈ 10 % of the time, which they can only be at the boundary) and
+/// ≈ 0.5° in experiment 2. See docs/experiments.md.
+fn boundary_layer_deg(experiment: u8) -> f64 {
+    if experiment == 2 { 0.5 } else { 0.2 }
+}
 /// The tool must be at rest within this long after the hand lets go (s).
 const REST_WITHIN_S: f64 = 1.0;
 /// "At rest": tool speed over 0.2 s windows below this (m/s). Level 3's conventional SMC term
@@ -526,6 +529,7 @@ fn outcomes(
         ("pitch", &params.pitch, f.max_pitch_dev_deg),
         ("yaw", &params.yaw, f.max_yaw_dev_deg.unwrap_or(0.0)),
     ];
+    let layer = boundary_layer_deg(experiment);
     for (name, c, dev) in angles {
         if !c.enabled {
             continue;
@@ -533,10 +537,10 @@ fn outcomes(
         let band = c.max_deviation.to_degrees();
         push(
             &format!("{name} in its ±{band:.0}° band"),
-            format!("≤ {band:.1}° + {BOUNDARY_LAYER_DEG:.1}°"),
+            format!("≤ {band:.1}° + {layer:.1}°"),
             paper_dev,
             format!("{dev:.3}° ({:+.3}°)", dev - band),
-            dev <= band + BOUNDARY_LAYER_DEG,
+            dev <= band + layer,
         );
     }
     if stalled {
