@@ -6,8 +6,9 @@
 # and the ATI Net F/T emulator (RDT over UDP, calibration over TCP/HTTP) on 127.0.0.1, and
 # `bridge run` (20 ms real-time loop, safety supervisor, MCAP capture) against them over the real
 # wire formats. It prints the paper's outcomes next to the measured ones and exits 0 only if the
-# run met them; then `bridge inspect` summarises the capture and `bridge replay` checks it bit
-# for bit.
+# run met them and draws the paper's figures from the capture (`bridge plot`, into
+# target/demo/figures/); then `bridge inspect` summarises the capture and `bridge replay` checks
+# it bit for bit.
 #
 #   bash scripts/demo.sh [EXPERIMENT] [SECONDS]    (default 1 and 120; capture in target/demo/)
 set -euo pipefail
@@ -30,4 +31,4 @@ echo "== bridge inspect $capture"
 echo "== bridge replay $capture (re-runs the controller on the recorded inputs)"
 "$bridge" replay "$capture"
 [ "$rc" -eq 0 ] || { echo "demo: the run missed an outcome (exit $rc)"; exit "$rc"; }
-echo "demo: ok; capture: $capture, world truth: $out/transport-exp$experiment-world.csv"
+echo "demo: ok; capture: $capture, world truth: $out/transport-exp$experiment-world.csv, figures (paper B figs. 9–14): $out/figures/"

@@ -64,7 +64,7 @@ pub struct DemoOptions {
     pub fault: Option<DemoFault>,
     /// Seed of the operator's tremor and the sensor noise.
     pub seed: u64,
-    /// The plotter, once one exists.
+    /// The plotter (`bridge demo` passes `bridge plot`'s); none: no figures.
     pub plot: Option<PlotHook>,
 }
 

@@ -214,7 +214,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 out,
                 seed,
                 // The single place the demo's figures get drawn: `bridge plot`'s entry point.
-                plot: None,
+                plot: Some(|capture, out| {
+                    let figures = out.join("figures");
+                    Ok(bridge::plot::plot_file(capture, &figures)?
+                        .figures
+                        .into_iter()
+                        .map(|(path, _, _)| path)
+                        .collect())
+                }),
                 ..bridge::demo::DemoOptions::default()
             })?;
             println!("{}\n{}", report.run_summary, report.table());
