@@ -1,11 +1,12 @@
 //! One iteration of the `bridge run` handover loop (Franka supervisor, HandoverController,
-//! gripper hand-over, log record) allocates nothing — counted with a global allocator — while
+//! gripper hand-over, log record) allocates nothing — counted with `assert_no_alloc` — while
 //! following the hand, while holding on a stale hand orientation, and through the damping stop
 //! to the finish.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::AtomicBool;
+
+use assert_no_alloc::{AllocDisabler, assert_no_alloc, reset_violation_count, violation_count};
 
 use bridge::config::SafetyConfig;
 use bridge::rt::{latest_value, log_ring, monotonic_ns};
@@ -16,34 +17,9 @@ use bridge::safety::{FrankaLimits, FrankaSupervisor, StopReason};
 use controllers::handover::{GripperFeedback, HandoverController, HandoverParams};
 use protocol::fci::{ControllerMode, RobotMode, RobotState};
 
-struct Counting;
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+/// Counts (de)allocations made by the current thread inside `assert_no_alloc` regions.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: AllocDisabler = AllocDisabler;
 
 use drivers::franka::physics::Q_READY;
 
@@ -100,49 +76,50 @@ fn handover_cycle_allocates_nothing_following_holding_and_stopping() {
     lp.step(&mut io, &state, monotonic_ns());
     while log_r.pop().is_some() {}
 
-    COUNTING.store(true, Ordering::SeqCst);
+    // The counter works on this thread.
+    reset_violation_count();
+    assert_no_alloc(|| drop(std::hint::black_box(vec![1u8; 16])));
+    assert!(violation_count() > 0, "the allocation counter is live");
+    reset_violation_count();
     let mut held = 0;
     let mut damped = 0;
     let mut finished = false;
     let mut last_hand = 0;
-    for i in 0..1000u64 {
-        state.message_id += 1;
-        let now = monotonic_ns();
-        if i < 200 {
-            hand_w.publish(now, hand(now));
-            last_hand = now;
+    assert_no_alloc(|| {
+        for i in 0..1000u64 {
+            state.message_id += 1;
+            let now = monotonic_ns();
+            if i < 200 {
+                hand_w.publish(now, hand(now));
+                last_hand = now;
+            }
+            // 200..: the hand orientation ages (its timestamp stays) — pretend 2 ms per cycle
+            // pass so that the hold (100 ms) and then the stop (1 s) budgets are crossed.
+            let t = if i < 200 {
+                now
+            } else {
+                last_hand + (i - 199) * 6_000_000
+            };
+            if lp.supervisor().is_running() && i >= 200 {
+                held += 1;
+            }
+            if !lp.supervisor().is_running() {
+                damped += 1;
+            }
+            let step = lp.step(&mut io, &state, t);
+            while log_r.pop().is_some() {}
+            // The emulator's decoupled joints (gravity compensated by the robot), 1 ms.
+            for (j, inertia) in INERTIA.iter().enumerate() {
+                state.dq[j] += (step.tau[j] - 0.5 * state.dq[j]) / inertia * 1e-3;
+                state.q[j] += state.dq[j] * 1e-3;
+            }
+            if step.finish {
+                finished = true;
+                break;
+            }
         }
-        // 200..: the hand orientation ages (its timestamp stays) — pretend 2 ms per cycle
-        // pass so that the hold (100 ms) and then the stop (1 s) budgets are crossed.
-        let t = if i < 200 {
-            now
-        } else {
-            last_hand + (i - 199) * 6_000_000
-        };
-        if lp.supervisor().is_running() && i >= 200 {
-            held += 1;
-        }
-        if !lp.supervisor().is_running() {
-            damped += 1;
-        }
-        let step = lp.step(&mut io, &state, t);
-        while log_r.pop().is_some() {}
-        // The emulator's decoupled joints (gravity compensated by the robot), 1 ms.
-        for (j, inertia) in INERTIA.iter().enumerate() {
-            state.dq[j] += (step.tau[j] - 0.5 * state.dq[j]) / inertia * 1e-3;
-            state.q[j] += state.dq[j] * 1e-3;
-        }
-        if step.finish {
-            finished = true;
-            break;
-        }
-    }
-    COUNTING.store(false, Ordering::SeqCst);
-    assert_eq!(
-        ALLOCATIONS.load(Ordering::SeqCst),
-        0,
-        "allocations in the loop"
-    );
+    });
+    assert_eq!(violation_count(), 0, "allocations in the loop");
     assert!(
         held > 100,
         "held the reference on a stale IMU: {held}, stop {:?}",

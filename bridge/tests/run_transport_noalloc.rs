@@ -1,10 +1,11 @@
 //! One iteration of the `bridge run` transport loop (supervisor, controller, command hand-over,
-//! log record) allocates nothing — counted with a global allocator — in normal running and
+//! log record) allocates nothing — counted with `assert_no_alloc` — in normal running and
 //! through a safe stop.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use assert_no_alloc::{AllocDisabler, assert_no_alloc, reset_violation_count, violation_count};
 
 use bridge::config::SafetyConfig;
 use bridge::rt::{Wake, latest_value, log_ring, monotonic_ns};
@@ -12,34 +13,9 @@ use bridge::run::cycle::{CycleIo, RobotSample, TransportLoop, VelocityCommand, W
 use bridge::safety::{RobotFlags, SafetyLimits, Supervisor};
 use controllers::transport::{TransportController, TransportParams};
 
-struct Counting;
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+/// Counts (de)allocations made by the current thread inside `assert_no_alloc` regions.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: AllocDisabler = AllocDisabler;
 
 const PERIOD: u64 = 20_000_000;
 
@@ -92,48 +68,49 @@ fn transport_cycle_allocates_nothing_running_and_stopping() {
     lp.step(&mut io, wake(deadline));
     while log_r.pop().is_some() {}
 
-    COUNTING.store(true, Ordering::SeqCst);
+    // The counter works on this thread.
+    reset_violation_count();
+    assert_no_alloc(|| drop(std::hint::black_box(vec![1u8; 16])));
+    assert!(violation_count() > 0, "the allocation counter is live");
+    reset_violation_count();
     let mut sent = 0;
-    for i in 0..150u64 {
-        deadline += PERIOD;
-        let now = monotonic_ns();
-        ft_w.publish(
-            now,
-            WrenchSample {
-                wrench: [1.5, 0.0, 0.0, 0.0, 0.0, 0.1],
-                error_status: None,
-            },
-        );
-        robot_w.publish(
-            now,
-            RobotSample {
-                q: home,
-                dq: [0.0; 7],
-                flags,
-            },
-        );
-        if i == 100 {
-            stop.store(true, Ordering::Relaxed);
+    assert_no_alloc(|| {
+        for i in 0..150u64 {
+            deadline += PERIOD;
+            let now = monotonic_ns();
+            ft_w.publish(
+                now,
+                WrenchSample {
+                    wrench: [1.5, 0.0, 0.0, 0.0, 0.0, 0.1],
+                    error_status: None,
+                },
+            );
+            robot_w.publish(
+                now,
+                RobotSample {
+                    q: home,
+                    dq: [0.0; 7],
+                    flags,
+                },
+            );
+            if i == 100 {
+                stop.store(true, Ordering::Relaxed);
+            }
+            if i >= 100 {
+                // The ramp runs on the monotonic clock: let real time pass as in the loop.
+                std::thread::sleep(std::time::Duration::from_millis(25));
+            }
+            let out = lp.step(&mut io, wake(deadline));
+            if cmd_r.latest().seq > sent {
+                sent = cmd_r.latest().seq;
+            }
+            while log_r.pop().is_some() {}
+            if out.stopped {
+                break;
+            }
         }
-        if i >= 100 {
-            // The ramp runs on the monotonic clock: let real time pass as in the loop.
-            std::thread::sleep(std::time::Duration::from_millis(25));
-        }
-        let out = lp.step(&mut io, wake(deadline));
-        if cmd_r.latest().seq > sent {
-            sent = cmd_r.latest().seq;
-        }
-        while log_r.pop().is_some() {}
-        if out.stopped {
-            break;
-        }
-    }
-    COUNTING.store(false, Ordering::SeqCst);
-    assert_eq!(
-        ALLOCATIONS.load(Ordering::SeqCst),
-        0,
-        "allocations in the loop"
-    );
+    });
+    assert_eq!(violation_count(), 0, "allocations in the loop");
     assert!(sent > 100, "commands were handed over: {sent}");
     assert!(lp.supervisor().is_stopped(), "the operator stop completed");
     assert_eq!(

@@ -1,48 +1,16 @@
 //! Proves that the client's per-cycle path (`recv_state` → `send_torques`) allocates nothing
-//! after set-up: a counting global allocator counts allocations made on the control thread
+//! after set-up: `assert_no_alloc` counts allocations made on the control thread
 //! while 1000 cycles run against the emulator.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
+use assert_no_alloc::{AllocDisabler, assert_no_alloc, reset_violation_count, violation_count};
 use drivers::franka::faults::FaultConfig;
 use drivers::franka::{
     AcceptVersion, Client, ClientConfig, Emulator, EmulatorConfig, VersionChoice,
 };
 
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+/// Counts (de)allocations made by the current thread inside `assert_no_alloc` regions.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: AllocDisabler = AllocDisabler;
 
 fn run(version: VersionChoice) {
     let emu = Emulator::start(EmulatorConfig {
@@ -66,22 +34,20 @@ fn run(version: VersionChoice) {
         ctl.recv_state().expect("state");
         ctl.send_torques(&tau).expect("send");
     }
-    // Sanity check that the counter works on this thread.
-    ARMED.with(|a| a.set(true));
-    let probe = vec![1u8; 16];
-    ARMED.with(|a| a.set(false));
-    assert!(ALLOCATIONS.load(Ordering::Relaxed) >= 1, "counter is live");
-    drop(probe);
-    ALLOCATIONS.store(0, Ordering::Relaxed);
+    // The counter works on this thread.
+    reset_violation_count();
+    assert_no_alloc(|| drop(std::hint::black_box(vec![1u8; 16])));
+    assert!(violation_count() > 0, "the allocation counter is live");
+    reset_violation_count();
 
-    ARMED.with(|a| a.set(true));
-    for i in 0..1000 {
-        let s = ctl.recv_state().expect("state");
-        tau[0] = 0.3 * (f64::from(i) * 0.01).sin() + 0.0 * s.q[0];
-        ctl.send_torques(&tau).expect("send");
-    }
-    ARMED.with(|a| a.set(false));
-    let n = ALLOCATIONS.load(Ordering::Relaxed);
+    assert_no_alloc(|| {
+        for i in 0..1000 {
+            let s = ctl.recv_state().expect("state");
+            tau[0] = 0.3 * (f64::from(i) * 0.01).sin() + 0.0 * s.q[0];
+            ctl.send_torques(&tau).expect("send");
+        }
+    });
+    let n = violation_count();
     ctl.recv_state().expect("state");
     ctl.finish().expect("finish");
     assert_eq!(n, 0, "{version:?}: the per-cycle path allocated {n} times");

@@ -2,40 +2,14 @@
 //! holds every TCP message and UDP datagram, each decoding with the protocol codecs to what the
 //! client saw and sent (v5 and v10).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
+use assert_no_alloc::{AllocDisabler, assert_no_alloc, reset_violation_count, violation_count};
 use drivers::franka::{Client, ClientConfig, Emulator, EmulatorConfig, VersionChoice};
 use drivers::tap::{DEFAULT_TAP_BYTES, TapDirection, TapTransport, wire_tap};
 use protocol::fci::{ConnectRequest, RobotCommand, RobotState, Version};
 
-/// Counts allocations of the thread that armed it.
-struct ArmedCounter;
-
-static COUNT: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    static ON: Cell<bool> = const { Cell::new(false) };
-}
-
-// SAFETY: forwards every call to the system allocator unchanged.
-unsafe impl GlobalAlloc for ArmedCounter {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ON.with(Cell::get) {
-            COUNT.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: the caller upholds `alloc`'s contract.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: the caller upholds `dealloc`'s contract.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
+/// Counts (de)allocations made by the current thread inside `assert_no_alloc` regions.
 #[global_allocator]
-static ALLOC: ArmedCounter = ArmedCounter;
+static GLOBAL: AllocDisabler = AllocDisabler;
 
 fn tapped_cycles(choice: VersionChoice, version: Version) {
     let emu = Emulator::start(EmulatorConfig {
@@ -60,20 +34,19 @@ fn tapped_cycles(choice: VersionChoice, version: Version) {
         ctl.send_torques(&tau).unwrap();
     }
     let mut ids = Vec::with_capacity(300);
-    ON.with(|a| a.set(true));
-    let probe = std::hint::black_box(vec![1u8; 8]);
-    ON.with(|a| a.set(false));
-    assert!(COUNT.load(Ordering::Relaxed) >= 1, "the counter counts");
-    drop(probe);
-    COUNT.store(0, Ordering::Relaxed);
-    ON.with(|a| a.set(true));
-    for _ in 0..300 {
-        let id = ctl.recv_state().unwrap().message_id;
-        ctl.send_torques(&tau).unwrap();
-        ids.push(id);
-    }
-    ON.with(|a| a.set(false));
-    let allocations = COUNT.load(Ordering::Relaxed);
+    // The counter works on this thread.
+    reset_violation_count();
+    assert_no_alloc(|| drop(std::hint::black_box(vec![1u8; 16])));
+    assert!(violation_count() > 0, "the allocation counter is live");
+    reset_violation_count();
+    assert_no_alloc(|| {
+        for _ in 0..300 {
+            let id = ctl.recv_state().unwrap().message_id;
+            ctl.send_torques(&tau).unwrap();
+            ids.push(id);
+        }
+    });
+    let allocations = violation_count();
     ctl.finish().unwrap();
     drop(client);
     assert_eq!(allocations, 0, "{version:?}: tapped cycles allocated");
