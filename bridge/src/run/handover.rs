@@ -353,6 +353,7 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
         super::handover_cycle::FRANKA_PERIOD_NS,
     )?;
     let hold_ms = cfg.safety.imu_max_age_ms;
+    let ee_frame = params.ee_frame;
     let recorder = std::thread::Builder::new()
         .name("bridge-capture".into())
         .spawn(move || {
@@ -363,6 +364,7 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
                 rec_opts,
                 hold_ms,
                 vec![franka_tap_r, mtw_tap_r],
+                ee_frame,
             )
         })
         .context("spawning the capture thread")?;

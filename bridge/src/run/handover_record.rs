@@ -1,7 +1,9 @@
 //! The capture thread of the handover run: drains the RT thread's log ring into the MCAP file —
 //! per-cycle state, hand orientation, controller diagnostics and command (`/handover/cycle`),
 //! RT timing (`/timing`, periodically) and safety events (`/safety`, always: stops, and the
-//! start and end of every IMU hold).
+//! start and end of every IMU hold), and for Foxglove's 3D panel the end effector's measured
+//! and reference poses (`/panda/ee_pose`, `/panda/ee_reference`, forward kinematics of `q` and
+//! of `q*`) with the `/tf` transform `panda_link0` → `panda_ee`, every [`POSE_EVERY_CYCLES`].
 
 use std::time::Duration;
 
@@ -9,8 +11,8 @@ use anyhow::Result;
 use controllers::handover::{GripperRequest, GripperResult, Phase};
 
 use super::handover_cycle::{FRANKA_PERIOD_NS, HandoverRecord};
-use super::record::{RecorderOptions, RecorderReport, safety_event};
-use crate::capture::{Capture, pb, wall_time};
+use super::record::{RecorderOptions, RecorderReport, loop_timing, pose_messages, safety_event};
+use crate::capture::{Capture, foxglove, pb, wall_time};
 use crate::config::CaptureChannel;
 use crate::rt::{LoopStats, RingReader};
 use crate::safety::FrankaMode;
@@ -42,6 +44,10 @@ fn gripper_result_name(r: GripperResult) -> &'static str {
         GripperResult::Failure => "failure",
     }
 }
+
+/// The Foxglove poses (`/panda/ee_pose`, `/panda/ee_reference`, `/tf`) are written every this
+/// many robot cycles (100 Hz: enough for a 3D view, a tenth of the per-cycle volume).
+pub const POSE_EVERY_CYCLES: u64 = 10;
 
 /// The protobuf record of one cycle.
 pub fn cycle_message(r: &HandoverRecord) -> pb::HandoverCycle {
@@ -151,6 +157,7 @@ pub fn run_handover_recorder(
     opts: RecorderOptions,
     imu_hold_ms: f64,
     taps: Vec<drivers::tap::TapReader>,
+    ee_frame: controllers::model::panda::Frame,
 ) -> Result<RecorderReport> {
     let want = |c| opts.channels.contains(&c);
     let cycle_ch = want(CaptureChannel::Cycles)
@@ -160,6 +167,10 @@ pub fn run_handover_recorder(
         .then(|| capture.channel::<pb::LoopTiming>("/timing"))
         .transpose()?;
     let mut taps = super::record::TapSet::new(&mut capture, taps)?;
+    let pose_ch = capture.channel::<foxglove::PoseInFrame>("/panda/ee_pose")?;
+    let reference_ch = capture.channel::<foxglove::PoseInFrame>("/panda/ee_reference")?;
+    let tf_ch = capture.channel::<foxglove::FrameTransform>("/tf")?;
+    let panda = controllers::model::panda::Panda::new(true);
     let wall = |mono: u64| (mono as i128 + opts.wall_offset_ns).max(0) as u64;
     let mut stats = LoopStats::new(FRANKA_PERIOD_NS);
     let mut report = RecorderReport::default();
@@ -181,6 +192,18 @@ pub fn run_handover_recorder(
             let log_time = wall(r.now_ns);
             if let Some(ch) = cycle_ch {
                 capture.write(ch, log_time, &cycle_message(&r))?;
+            }
+            if r.cycle % POSE_EVERY_CYCLES == 1 {
+                let q = controllers::model::Joints::from(r.robot.q);
+                let x = panda.pose(&q, ee_frame);
+                let (pose, tf) = pose_messages(&x, "panda_link0", "panda_ee", log_time);
+                capture.write(pose_ch, log_time, &pose)?;
+                capture.write(tf_ch, log_time, &tf)?;
+                if let Some(o) = &r.output {
+                    let x = panda.pose(&o.diagnostics.q_ref, ee_frame);
+                    let (reference, _) = pose_messages(&x, "panda_link0", "panda_ee_ref", log_time);
+                    capture.write(reference_ch, log_time, &reference)?;
+                }
             }
             // Holds while the run is still following the hand (not after a stop).
             let hold = r.imu_hold && matches!(r.mode, FrankaMode::Running);
@@ -217,27 +240,8 @@ pub fn run_handover_recorder(
             if let Some(ch) = timing_ch
                 && stats.cycles() > 0
             {
-                let s = stats.summary();
-                let pct = |p: crate::rt::Percentiles| pb::Percentiles {
-                    p50_us: p.p50_us,
-                    p99_us: p.p99_us,
-                    p999_us: p.p999_us,
-                    max_us: p.max_us,
-                };
-                capture.write(
-                    ch,
-                    wall(last_mono),
-                    &pb::LoopTiming {
-                        monotonic_ns: last_mono,
-                        cycles: s.cycles,
-                        deadline_misses: s.deadline_misses,
-                        missed_periods: s.missed_periods,
-                        lateness: Some(pct(s.lateness)),
-                        compute: Some(pct(s.compute)),
-                        input_age: Some(pct(s.input_age)),
-                        capture_drops: ring.dropped(),
-                    },
-                )?;
+                let timing = loop_timing(&stats.summary(), last_mono, ring.dropped());
+                capture.write(ch, wall(last_mono), &timing)?;
             }
             taps.write_stats(&mut capture, last_mono, wall(last_mono))?;
             capture.flush()?;

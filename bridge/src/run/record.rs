@@ -129,12 +129,13 @@ impl TapSet {
     }
 }
 
-/// Foxglove's pose and transform of the Sawyer's `right_hand` in `base` for joint positions `q`.
-pub fn right_hand_pose(
-    q: &[f64; 7],
+/// Foxglove's pose of `child` in `parent` and the same pose as a transform (3D panel).
+pub fn pose_messages(
+    x: &nalgebra::Isometry3<f64>,
+    parent: &str,
+    child: &str,
     wall_ns: u64,
 ) -> (foxglove::PoseInFrame, foxglove::FrameTransform) {
-    let x = controllers::model::sawyer::forward_kinematics(&controllers::model::Joints::from(*q));
     let p = x.translation.vector;
     let r = x.rotation.coords;
     let position = foxglove::Vector3 {
@@ -153,7 +154,7 @@ pub fn right_hand_pose(
     (
         foxglove::PoseInFrame {
             timestamp: stamp,
-            frame_id: "base".into(),
+            frame_id: parent.into(),
             pose: Some(foxglove::Pose {
                 position: Some(position),
                 orientation: Some(orientation),
@@ -161,12 +162,21 @@ pub fn right_hand_pose(
         },
         foxglove::FrameTransform {
             timestamp: stamp,
-            parent_frame_id: "base".into(),
-            child_frame_id: "right_hand".into(),
+            parent_frame_id: parent.into(),
+            child_frame_id: child.into(),
             translation: Some(position),
             rotation: Some(orientation),
         },
     )
+}
+
+/// Foxglove's pose and transform of the Sawyer's `right_hand` in `base` for joint positions `q`.
+pub fn right_hand_pose(
+    q: &[f64; 7],
+    wall_ns: u64,
+) -> (foxglove::PoseInFrame, foxglove::FrameTransform) {
+    let x = controllers::model::sawyer::forward_kinematics(&controllers::model::Joints::from(*q));
+    pose_messages(&x, "base", "right_hand", wall_ns)
 }
 
 /// Options of the capture thread.
@@ -180,6 +190,24 @@ pub struct RecorderOptions {
     pub wall_offset_ns: i128,
     /// Loop period (the timing statistics' budget).
     pub period_ns: u64,
+}
+
+/// The `/timing` record of a loop summary at `monotonic_ns`, with the log-ring drops so far.
+pub(crate) fn loop_timing(
+    s: &crate::rt::LoopSummary,
+    monotonic_ns: u64,
+    capture_drops: u64,
+) -> pb::LoopTiming {
+    pb::LoopTiming {
+        monotonic_ns,
+        cycles: s.cycles,
+        deadline_misses: s.deadline_misses,
+        missed_periods: s.missed_periods,
+        lateness: Some(pct(s.lateness)),
+        compute: Some(pct(s.compute)),
+        input_age: Some(pct(s.input_age)),
+        capture_drops,
+    }
 }
 
 fn pct(p: Percentiles) -> pb::Percentiles {
@@ -340,21 +368,8 @@ pub fn run_recorder(
             if let Some(ch) = timing_ch
                 && stats.cycles() > 0
             {
-                let s = stats.summary();
-                capture.write(
-                    ch,
-                    wall(last_mono),
-                    &pb::LoopTiming {
-                        monotonic_ns: last_mono,
-                        cycles: s.cycles,
-                        deadline_misses: s.deadline_misses,
-                        missed_periods: s.missed_periods,
-                        lateness: Some(pct(s.lateness)),
-                        compute: Some(pct(s.compute)),
-                        input_age: Some(pct(s.input_age)),
-                        capture_drops: ring.dropped(),
-                    },
-                )?;
+                let timing = loop_timing(&stats.summary(), last_mono, ring.dropped());
+                capture.write(ch, wall(last_mono), &timing)?;
             }
             taps.write_stats(&mut capture, last_mono, wall(last_mono))?;
             capture.flush()?;
