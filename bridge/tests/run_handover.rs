@@ -17,7 +17,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use bridge::capture::pb;
+use bridge::capture::{foxglove, pb};
 use bridge::run::{RunOptions, RunReport, run};
 use bridge::safety::{Input, StopReason};
 use drivers::franka::faults::FaultConfig;
@@ -163,7 +163,7 @@ fn print_report(what: &str, r: &RunReport) {
     );
 }
 
-/// The wire taps: every FCI state answered arrived as a recorded datagram, every command sent
+/// The wire taps and the Foxglove poses: every FCI state answered arrived as a recorded datagram, every command sent
 /// left as one, the station's serial line was recorded both ways, nothing dropped; the raw
 /// channels hold exactly the counted frames.
 fn check_taps(report: &RunReport) {
@@ -189,6 +189,39 @@ fn check_taps(report: &RunReport) {
         let ch = inspect.channels.iter().find(|c| c.topic == topic);
         assert_eq!(ch.map(|c| c.messages), Some(n), "{topic}");
     }
+    // Foxglove: the measured end-effector pose and its transform every 10th cycle.
+    let poses = report
+        .cycles
+        .div_ceil(bridge::run::handover_record::POSE_EVERY_CYCLES);
+    for topic in ["/panda/ee_pose", "/tf"] {
+        let ch = inspect.channels.iter().find(|c| c.topic == topic);
+        assert_eq!(ch.map(|c| c.messages), Some(poses), "{topic}");
+    }
+    // The first pose is the forward kinematics (TCP, the default ee_frame) of the first q.
+    let bytes = std::fs::read(&report.capture_path).unwrap();
+    let (mut q0, mut pose0) = (None, None);
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            "/handover/cycle" if q0.is_none() => {
+                q0 = Some(pb::HandoverCycle::decode(&m.data[..]).unwrap().q);
+            }
+            "/panda/ee_pose" if pose0.is_none() => {
+                pose0 = Some(foxglove::PoseInFrame::decode(&m.data[..]).unwrap());
+            }
+            _ => {}
+        }
+    }
+    let q = controllers::model::Joints::from_column_slice(&q0.unwrap());
+    let x = controllers::model::panda::Panda::new(true)
+        .pose(&q, controllers::model::panda::Frame::Tcp)
+        .translation
+        .vector;
+    let p = pose0.unwrap().pose.unwrap().position.unwrap();
+    assert!(
+        (p.x - x[0]).abs() < 1e-12 && (p.y - x[1]).abs() < 1e-12 && (p.z - x[2]).abs() < 1e-12,
+        "pose {p:?} vs FK {x:?}"
+    );
 }
 
 /// Checks of every capture: counts, continuity, the damping stop and the finish.
@@ -261,7 +294,8 @@ struct PhaseRun {
     timing: usize,
 }
 
-/// Runs `attempt` until its stop is `expected`, at most 3 times. Another outcome is retried
+/// Runs `attempt` until its stop is `expected` (the reason, and where in the capture), at most
+/// 3 times. Another outcome is retried
 /// only when the capture shows the host disturbed the run (on this VM, 2 cores shared with other
 /// builds): a gap of ≥ 8 ms between robot states up to the stop (the whole VM paused; the
 /// emulated robot counts the pause as missed commands and from 20 ms reflexes like a real robot
@@ -271,7 +305,7 @@ struct PhaseRun {
 fn with_host_retries(
     what: &str,
     fresh_imu: bool,
-    expected: impl Fn(&StopReason) -> bool,
+    expected: impl Fn(&StopReason, &[pb::HandoverCycle]) -> bool,
     attempt: impl Fn(u32) -> PhaseRun,
 ) -> PhaseRun {
     for n in 1..=3 {
@@ -287,7 +321,7 @@ fn with_host_retries(
             .max()
             .unwrap_or(0);
         let imu_starved = fresh_imu && starved > 100_000_000;
-        if expected(&reason) && reflexes == 0 && !imu_starved {
+        if expected(&reason, &r.cycles) && reflexes == 0 && !imu_starved {
             return r;
         }
         let stop_at = r
@@ -341,7 +375,7 @@ fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
     } = with_host_retries(
         "planned run",
         true,
-        |r| *r == StopReason::EndOfRun,
+        |r, _| *r == StopReason::EndOfRun,
         |n| {
             let franka = start_franka(FaultConfig::default());
             let station = start_station(&io);
@@ -490,7 +524,7 @@ fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
     } = with_host_retries(
         "silent station",
         false,
-        |r| {
+        |r, _| {
             matches!(
                 r,
                 StopReason::StaleInput {
@@ -587,7 +621,9 @@ fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
     } = with_host_retries(
         "stalled robot",
         true,
-        |r| {
+        // The injected stall, not an earlier host pause: 1.5 s into the motion.
+        |r, cycles| {
+            let at = cycles.iter().position(|c| c.supervisor != "running");
             matches!(
                 r,
                 StopReason::StaleInput {
@@ -595,7 +631,7 @@ fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
                     age_ns,
                     ..
                 } if *age_ns >= 15_000_000
-            )
+            ) && at.is_some_and(|i| (1300..=1600).contains(&i))
         },
         |n| {
             let franka = start_franka(FaultConfig {
