@@ -6,12 +6,15 @@
 //!    hand falls to the tolerance, the Hand grasps (request and result through the slots) and
 //!    the arm heads for `q_place`; ‖σ‖ stays bounded, no reflex; the planned end damps the joints
 //!    and finishes the motion, the emulator then reports the robot idle. Inspect and a bit-exact
-//!    replay of the controller work on the capture.
+//!    replay of the controller work on the capture; Foxglove's Python reader decodes every
+//!    channel of it.
 //! 2. The station goes silent mid-run: the handover HOLDS its reference (q* frozen) for as long
 //!    as the hand orientation is between 100 ms and 1 s old, then safe-stops: joint damping
 //!    within the torque-rate limit, motion finished, robot idle, exit code 3.
 //! 3. The robot's state stream stalls (15 states lost): safe stop on the state budget, damping,
 //!    finish, idle, no reflex.
+
+mod python_reader;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -505,6 +508,18 @@ fn handover_closed_loop_tracks_the_hand_and_stops_safely_on_stale_inputs() {
         "‖σ‖ bounded: {max_sigma}"
     );
     inspect_and_replay(&capture, &cycles, events.len());
+    // Foxglove's Python reader decodes every channel of the handover capture.
+    if let Some(py) = python_reader::require_reader() {
+        let topics = python_reader::check_every_channel(&py, &capture, 12);
+        for topic in [
+            "/handover/cycle",
+            "/raw/franka/rx",
+            "/raw/mtw/rx",
+            "/panda/ee_pose",
+        ] {
+            assert!(topics.iter().any(|t| t == topic), "{topic}");
+        }
+    }
     assert_eq!(events.len(), 1, "{events:?}");
     assert_eq!(events[0].reason, "end_of_run");
     assert_eq!(events[0].action, "joint_damping_then_finish");
