@@ -416,9 +416,21 @@ fn run_motion(
     udp_timeout_ns: u64,
     stop_at: &mut Option<u64>,
 ) -> Result<(), String> {
-    let mut tc = client
-        .start_torque_control()
-        .map_err(|e| format!("starting torque control: {e}"))?;
+    let mut tc = match client.start_torque_control() {
+        Ok(tc) => tc,
+        Err(e) => {
+            // The robot refused or aborted the motion before the first cycle: a fault (exit 3).
+            let reason = match &e {
+                ClientError::MotionAborted { .. } => StopReason::RobotReflex {
+                    code: client.state().robot_mode.code(),
+                },
+                _ => StopReason::RobotError,
+            };
+            lp.robot_stopped(io, reason, monotonic_ns());
+            stop_at.get_or_insert(monotonic_ns());
+            return Err(format!("starting torque control: {e}"));
+        }
+    };
     if let Some(s) = seconds {
         lp.set_end_of_run(monotonic_ns() + (s * 1e9) as u64);
     }
