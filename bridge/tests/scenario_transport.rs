@@ -8,7 +8,7 @@
 //! The runs are real time and share the machine's two cores, so they run one at a time. On this
 //! shared VM the host sometimes stalls a thread for more than the F/T staleness budget (50 ms),
 //! and the supervisor then rightly stops the run: a nominal scenario stopped that way (and only
-//! that way) is run once more, loudly; the stop itself is what the stall test checks.
+//! that way) is run again, loudly, at most twice; the stop itself is what the stall test checks.
 
 use std::sync::Mutex;
 
@@ -30,12 +30,15 @@ fn run(name: &str, opts: DemoOptions) -> DemoReport {
         println!("{}", serde_json::to_string_pretty(&report.figures).unwrap());
         report
     };
-    let report = once();
-    if opts.fault.is_none() && report.stop_reason.contains("stale_input") {
+    let mut report = once();
+    for attempt in 2..=3 {
+        if opts.fault.is_some() || !report.stop_reason.contains("stale_input") {
+            break;
+        }
         println!(
-            "HOST STALL: the F/T input went stale without an injected fault; running once more"
+            "HOST STALL: the F/T input went stale without an injected fault; attempt {attempt} of 3"
         );
-        return once();
+        report = once();
     }
     report
 }
