@@ -728,6 +728,8 @@ fn validate_franka(c: &Config, f: &FrankaConfig) -> Result<(), Invalid> {
         ("place_dwell", h.place_dwell),
         ("gripper_timeout", h.gripper_timeout),
         ("imu_max_age", h.imu_max_age),
+        ("grasp_width", h.grasp_width),
+        ("grasp_epsilon", h.grasp_epsilon),
     ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(bad(

@@ -127,6 +127,9 @@ pub enum GripperRequest {
         speed: f64,
         /// Grasping force, N.
         force: f64,
+        /// Accepted deviation of the final opening from `width`, each way, m (libfranka's
+        /// `epsilon_inner` = `epsilon_outer`).
+        epsilon: f64,
     },
     /// Open (Franka gripper `Move`) to `width` (m) at `speed` (m/s).
     Open {
@@ -204,6 +207,9 @@ pub struct HandoverParams {
     pub grasp_speed: f64,
     /// Grasp force, N.
     pub grasp_force: f64,
+    /// A grasp holds if the final opening is within this of `grasp_width`, each way, m
+    /// (libfranka's default 5 mm; objects of unknown width need a wide band).
+    pub grasp_epsilon: f64,
     /// Opening width for release, m.
     pub open_width: f64,
     /// Opening speed, m/s.
@@ -238,6 +244,7 @@ impl Default for HandoverParams {
             grasp_width: 0.03,
             grasp_speed: 0.05,
             grasp_force: 20.0,
+            grasp_epsilon: 0.005,
             open_width: 0.08,
             open_speed: 0.1,
             gripper_timeout: 5.0,
@@ -458,6 +465,7 @@ impl HandoverController {
                         width: p.grasp_width,
                         speed: p.grasp_speed,
                         force: p.grasp_force,
+                        epsilon: p.grasp_epsilon,
                     };
                     self.enter(Phase::Grasp);
                     request = self.issue(req);

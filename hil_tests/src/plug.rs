@@ -7,7 +7,11 @@
 //!   behind [`SharedTransportWorld`] (an `Arc<Mutex<_>>`) it is at once the Sawyer emulator's
 //!   physics (stepped by that emulator's physics tick) and the Net F/T emulator's
 //!   [`ForceSource`];
-//! - [`PandaPhysics`] implements [`FrankaPhysics`] with the rigid-body [`PandaWorld`].
+//! - [`PandaPhysics`] implements [`FrankaPhysics`] with the rigid-body [`PandaWorld`];
+//! - [`HandoverWorld`] is the shared handover scene (paper A §VI), a Panda with the Hand and
+//!   four payloads, the scripted handover partner and the gripper emulator coupled to it:
+//!   behind [`SharedHandoverWorld`] it is at once the Franka emulator's physics and the hand
+//!   MTw's orientation source.
 //!
 //! **Where the 73 Hz low-pass is applied.** Exactly once, in the world: [`SensorModel`] adds
 //! the noise and the 73 Hz first-order low-pass (paper B §8.2 i) on every physics tick, in
@@ -15,6 +19,12 @@
 //! with [`netft_passthrough_model`] (its own filter and noise off).
 
 use std::sync::{Arc, Mutex, MutexGuard};
+
+mod handover;
+pub use handover::{
+    FingerLink, HandoverTruth, HandoverWorld, HandoverWorldConfig, ObjectEvent, ObjectEventKind,
+    SharedHandoverWorld, tcp_position,
+};
 
 use controllers::model::{Joints, rpy_from_rotation};
 use drivers::franka::physics::{FrankaPhysics, Joints as FrankaJoints};

@@ -46,9 +46,6 @@ use crate::config::{Config, FrankaConfig, LoadedConfig, MtwConfig};
 use crate::rt::{SlotReader, SlotWriter, latest_value, log_ring, monotonic_ns};
 use crate::safety::{FrankaLimits, FrankaSupervisor, StopReason};
 
-/// Epsilon of a grasp's width check (libfranka's default 5 mm each way).
-const GRASP_EPSILON_M: f64 = 0.005;
-
 /// The orientation pipeline's settings for the run.
 fn orientation_config(m: &MtwConfig, params: &HandoverParams) -> OrientationConfig {
     OrientationConfig {
@@ -182,11 +179,8 @@ async fn gripper_task(
                 width,
                 speed,
                 force,
-            } => {
-                gripper
-                    .grasp(width, speed, force, GRASP_EPSILON_M, GRASP_EPSILON_M)
-                    .await
-            }
+                epsilon,
+            } => gripper.grasp(width, speed, force, epsilon, epsilon).await,
             GripperRequest::Open { width, speed } => gripper.move_to(width, speed).await,
             GripperRequest::None => continue,
         };

@@ -619,6 +619,31 @@ impl PandaWorld {
         self.released.take()
     }
 
+    /// The object between the fingers is grasped now, its opening taken as the finger width,
+    /// and attached to the true dynamics (not to the nominal model): for a gripper simulated
+    /// elsewhere (the gripper emulator) that reports a successful grasp. Returns whether an
+    /// object was there to attach.
+    pub fn attach_object_between_fingers(&mut self) -> bool {
+        if self.held.is_some() {
+            return false;
+        }
+        let Some(obj) = self.between_fingers.take() else {
+            return false;
+        };
+        self.gripper_width = obj.width;
+        self.motion = GripperMotion::Idle;
+        self.last_result = Some(true);
+        self.truth.set_payload(Some(obj.payload()));
+        self.held = Some(obj);
+        true
+    }
+
+    /// The held object leaves the fingers (a gripper simulated elsewhere opened): it leaves
+    /// the dynamics and is offered to [`PandaWorld::take_released_object`].
+    pub fn release_held_object(&mut self) {
+        self.release();
+    }
+
     /// Move the fingers to `width` at `speed` (libfranka `Gripper::move`). Opening releases a
     /// held object: it leaves the dynamics and `is_grasped` clears.
     pub fn gripper_move(&mut self, width: f64, speed: f64) {
