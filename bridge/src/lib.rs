@@ -5,6 +5,7 @@ pub mod capture_serial;
 pub mod config;
 pub mod decode;
 pub mod demo;
+pub mod demo_handover;
 pub mod emulate_cmd;
 pub mod emulate_sensors;
 pub mod inspect;

@@ -67,8 +67,8 @@ enum Command {
         #[arg(long)]
         capture: Option<std::path::PathBuf>,
     },
-    /// Paper B's transport experiments closed loop on localhost: world, emulators and the
-    /// bridge in one process; exit 0 only if the run met the scenario's outcomes.
+    /// Paper B's transport experiments or paper A's handover closed loop on localhost: world,
+    /// emulators and the bridge in one process; exit 0 only if the run met the outcomes.
     Demo {
         #[command(subcommand)]
         scenario: DemoScenario,
@@ -97,6 +97,28 @@ enum Command {
 
 #[derive(Debug, Subcommand)]
 enum DemoScenario {
+    /// Ergonomic handover of four objects on the emulated Panda (paper A §VI).
+    Handover {
+        /// Longest run in s (it ends earlier once every object is back with the operator).
+        #[arg(long, default_value_t = 150.0)]
+        seconds: f64,
+        /// Directory for the capture and the figures.
+        #[arg(long, default_value = "target/demo")]
+        out: std::path::PathBuf,
+        /// A configuration instead of the built-in one (its addresses are replaced).
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+        /// Seed of the operator's tremor and offer jitter.
+        #[arg(long, default_value_t = 11)]
+        seed: u64,
+        /// Robot-state budget in cycles instead of the configuration's 3 (a shared VM that
+        /// stalls threads for several ms needs more; the robot itself reflexes after 20).
+        #[arg(long)]
+        state_budget_cycles: Option<f64>,
+        /// Print the report as JSON after the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Cooperative transport on the emulated Sawyer (paper B §8.3).
     Transport {
         /// Paper B experiment: 1 (roll 180°, pitch 0, yaw guided) or 2 (roll 210°, yaw 0).
@@ -118,6 +140,20 @@ enum DemoScenario {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// The single place the demos' figures get drawn: `bridge plot`'s entry point, into
+/// `OUT/figures`.
+fn plot_into_figures(
+    capture: &std::path::Path,
+    out: &std::path::Path,
+) -> anyhow::Result<Vec<std::path::PathBuf>> {
+    let figures = out.join("figures");
+    Ok(bridge::plot::plot_file(capture, &figures)?
+        .figures
+        .into_iter()
+        .map(|(path, _, _)| path)
+        .collect())
 }
 
 fn parse_u32(s: &str) -> Result<u32, String> {
@@ -198,6 +234,37 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Demo {
             scenario:
+                DemoScenario::Handover {
+                    seconds,
+                    out,
+                    config,
+                    seed,
+                    state_budget_cycles,
+                    json,
+                },
+        } => {
+            let report =
+                bridge::demo_handover::handover(&bridge::demo_handover::HandoverDemoOptions {
+                    config,
+                    seconds,
+                    out,
+                    seed,
+                    state_budget_cycles,
+                    plot: Some(plot_into_figures),
+                    ..bridge::demo_handover::HandoverDemoOptions::default()
+                })?;
+            println!("{}\n{}", report.run_summary, report.table());
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            }
+            Ok(if report.passed() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
+        }
+        Command::Demo {
+            scenario:
                 DemoScenario::Transport {
                     experiment,
                     seconds,
@@ -213,15 +280,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 seconds,
                 out,
                 seed,
-                // The single place the demo's figures get drawn: `bridge plot`'s entry point.
-                plot: Some(|capture, out| {
-                    let figures = out.join("figures");
-                    Ok(bridge::plot::plot_file(capture, &figures)?
-                        .figures
-                        .into_iter()
-                        .map(|(path, _, _)| path)
-                        .collect())
-                }),
+                plot: Some(plot_into_figures),
                 ..bridge::demo::DemoOptions::default()
             })?;
             println!("{}\n{}", report.run_summary, report.table());

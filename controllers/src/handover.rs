@@ -528,7 +528,8 @@ impl HandoverController {
                 q_ref
             }
             Phase::Place => self.q_place,
-            Phase::Grasp | Phase::Release => q_hold,
+            // The hold as of this step: entering Release holds q_place from its first cycle.
+            Phase::Grasp | Phase::Release => self.q_hold.unwrap_or(q_hold),
         };
 
         let mass = self.panda.mass_matrix(&input.q);

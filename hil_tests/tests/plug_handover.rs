@@ -320,3 +320,36 @@ fn a_reconnect_keeps_the_arm_where_it_is() {
     assert_eq!(second.dq(), [0.0; 7]);
     assert_eq!(w.lock().connections(), 2);
 }
+
+#[test]
+fn the_mtw_gyro_integration_follows_the_hand_in_lockstep() {
+    use drivers::xsens::station_emulator::{MtwSensorModel, MtwSimulator};
+    let w = SharedHandoverWorld::new(HandoverWorldConfig::default());
+    let hand = Arc::new(Mutex::new(HandSim::new(HandConfig::default())));
+    w.lock().set_fingers(Box::new(hand));
+    let model = MtwSensorModel {
+        gyro_bias: [0.0; 3],
+        gyro_noise: 0.0,
+        acc_noise: 0.0,
+        mag_noise_counts: 0.0,
+        ..MtwSensorModel::default()
+    };
+    let mut sim = MtwSimulator::new(1, model, w.hand_mtw(), 0, 1);
+    let q_start = w.lock().mtw_sample().orientation;
+    let mut phys = w.clone();
+    let mut worst: f64 = 0.0;
+    for k in 0..8000 {
+        let mut tau = phys.gravity_compensation();
+        tau[6] += 1e-3;
+        FrankaPhysics::step(&mut phys, &tau, 1e-3);
+        if k % 10 == 9 {
+            let snap = sim.next_snapshot(100);
+            let q_sim = snap.quaternion().unwrap();
+            let q_true = quat::mul(quat::conj(q_start), w.lock().mtw_sample().orientation);
+            worst = worst.max(quat::angle_between(q_sim, q_true));
+        }
+    }
+    let e = w.lock().hand().euler;
+    assert!(e.norm() > 0.2, "{e}");
+    assert!(worst < 0.02, "gyro integration off by {worst} rad");
+}

@@ -81,8 +81,10 @@ pub struct HandoverWorldConfig {
     pub seed: u64,
     /// The script starts this long after the first commanded torque (s).
     pub start_delay: f64,
-    /// Heading of the hand MTw's calibration pose in the MTw's ENU frame (rad); the angles of
-    /// eq. (18) are relative to the calibration pose, so any heading gives the same angles.
+    /// Heading of the hand MTw's calibration pose in the MTw's ENU frame (rad). The angles of
+    /// eq. (18) are relative to the calibration pose, but the bridge's VQF starts at heading 0
+    /// and converges to the magnetic heading with a ≈ 9 s time constant: with a 1 s
+    /// calibration any other heading drifts the angles by up to its value afterwards.
     pub mtw_heading: f64,
     /// Period of the ground-truth trace (s of world time).
     pub trace_period: f64,
@@ -125,7 +127,7 @@ impl HandoverWorldConfig {
             operator,
             seed: 11,
             start_delay: 0.5,
-            mtw_heading: 0.4,
+            mtw_heading: 0.0,
             trace_period: 0.01,
         }
     }
@@ -456,6 +458,14 @@ impl HandoverWorld {
     /// the specific force and the earth's field in sensor axes.
     pub fn mtw_sample(&self) -> MotionSample {
         let h = &self.hand;
+        // Before the script runs the hand is frozen at its first sample: no rate, no
+        // acceleration (the sample's tremor derivatives would make the gyro drift).
+        let moving = self.script_start.is_some_and(|t| self.time() >= t);
+        let (rate, acc) = if moving {
+            (h.angular_rate, h.acceleration)
+        } else {
+            (Vector3::zeros(), Vector3::zeros())
+        };
         let heading = quat::from_zyx(0.0, 0.0, self.cfg.mtw_heading);
         let rc = self.cfg.operator.r_calib;
         let calib = quat::from_matrix([
@@ -466,13 +476,10 @@ impl HandoverWorld {
         let rel: Quat = h.quaternion;
         let orientation = quat::normalize(quat::mul(quat::mul(heading, calib), rel));
         // The robot base frame is ENU turned by the heading about z (both z up).
-        let a = quat::rotate(
-            heading,
-            [h.acceleration.x, h.acceleration.y, h.acceleration.z],
-        );
+        let a = quat::rotate(heading, [acc.x, acc.y, acc.z]);
         MotionSample {
             orientation,
-            angular_rate: [h.angular_rate.x, h.angular_rate.y, h.angular_rate.z],
+            angular_rate: [rate.x, rate.y, rate.z],
             specific_force: quat::rotate_inv(orientation, [a[0], a[1], a[2] + MTW_GRAVITY]),
             magnetic_field: quat::rotate_inv(orientation, EARTH_FIELD_AU),
         }
