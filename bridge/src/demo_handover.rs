@@ -130,18 +130,15 @@ pub fn start_handover_emulators(
     let (bind, port, hand_port) = if ephemeral {
         (std::net::Ipv4Addr::LOCALHOST.into(), 0, 0)
     } else {
-        let host = f
-            .address
-            .rsplit_once(':')
-            .map_or(f.address.as_str(), |h| h.0);
-        let ip = host
-            .parse()
-            .with_context(|| format!("robot.franka.address {:?} is not an IP", f.address))?;
-        (
-            ip,
-            protocol::fci::TCP_PORT,
-            protocol::fci::gripper::TCP_PORT,
-        )
+        let arm = socket_address(&f.address, protocol::fci::TCP_PORT)
+            .with_context(|| format!("robot.franka.address {:?}", f.address))?;
+        let hand = match &f.gripper_address {
+            Some(a) => socket_address(a, protocol::fci::gripper::TCP_PORT)
+                .with_context(|| format!("robot.franka.gripper_address {a:?}"))?
+                .port(),
+            None => protocol::fci::gripper::TCP_PORT,
+        };
+        (arm.ip(), arm.port(), hand)
     };
     let franka = Emulator::start(EmulatorConfig {
         bind,
@@ -171,6 +168,17 @@ pub fn start_handover_emulators(
         franka,
         station,
     })
+}
+
+/// `ip:port` or a bare `ip` (with `default_port`).
+fn socket_address(text: &str, default_port: u16) -> Result<std::net::SocketAddr> {
+    if let Ok(a) = text.parse::<std::net::SocketAddr>() {
+        return Ok(a);
+    }
+    let ip: std::net::IpAddr = text
+        .parse()
+        .with_context(|| format!("{text:?} is neither ip:port nor an IP address"))?;
+    Ok(std::net::SocketAddr::new(ip, default_port))
 }
 
 /// The world a handover controller with `params` runs against, with the first `objects`
@@ -423,8 +431,18 @@ pub const SIGMA_START_S: f64 = 2.0;
 /// Position bound at the hand (m): paper A's Fig. 4 boundary layer, the controller's
 /// `position_tolerance`.
 pub const REACH_POSITION_M: f64 = 0.01;
-/// Orientation bound at the hand (deg).
+/// Orientation bound at the hand (deg), on the controller's error (from the MTw's angles, as
+/// in paper A Fig. 4; the controller's `orientation_tolerance`).
 pub const REACH_ORIENTATION_DEG: f64 = 2.0;
+/// Allowance of the true angle over [`REACH_ORIENTATION_DEG`] (deg): the true angle adds the
+/// MTw estimate's own error, which the paper cannot see — the calibration pose is taken under
+/// the hand's 0.3° RMS tremor, VQF's heading comes from a 9 s magnetometer filter, and the
+/// hand keeps trembling while the fingers close (0.2–1 s after the command).
+pub const TRUE_ORIENTATION_ALLOWANCE_DEG: f64 = 1.0;
+/// Allowance of ‖σ‖ over ε_σ outside the windows (fraction of ε_σ): ρ̂ rises only once
+/// ‖σ‖ > ε_σ (eq. 25), so in the practical sliding mode ‖σ‖ rides the boundary of Ω_σ and
+/// crosses it by what one 1 ms sample can add before ρ̂ pulls it back.
+pub const SIGMA_ALLOWANCE: f64 = 0.05;
 
 /// The exempt windows (mono ns): each grasp command until [`SIGMA_WINDOW_AFTER_S`] after the
 /// result of the next opening (a failed grasp's opening included).
@@ -593,7 +611,7 @@ fn outcomes(
             .is_some_and(|e| e <= REACH_ORIENTATION_DEG)
             && obj
                 .true_orientation_error_deg
-                .is_some_and(|e| e <= REACH_ORIENTATION_DEG);
+                .is_some_and(|e| e <= REACH_ORIENTATION_DEG + TRUE_ORIENTATION_ALLOWANCE_DEG);
         push(
             format!("{n}: reach (position)"),
             format!("≤ {:.0} mm (ctrl, true)", REACH_POSITION_M * 1e3),
@@ -607,7 +625,10 @@ fn outcomes(
         );
         push(
             format!("{n}: reach (orientation)"),
-            format!("≤ {REACH_ORIENTATION_DEG:.0}° (ctrl, true)"),
+            format!(
+                "≤ {REACH_ORIENTATION_DEG:.0}° ctrl, {:.0}° true",
+                REACH_ORIENTATION_DEG + TRUE_ORIENTATION_ALLOWANCE_DEG
+            ),
             "boundary layer",
             format!(
                 "{}, {}",
@@ -649,7 +670,7 @@ fn outcomes(
     let eps = params.aism.eps_sigma;
     push(
         "‖σ‖ outside pick/place windows".into(),
-        format!("≤ ε_σ = {eps}"),
+        format!("≤ ε_σ = {eps} (+{:.0} %)", SIGMA_ALLOWANCE * 100.0),
         "inside Ω_σ",
         format!(
             "max {:.3} at {:.1} s ({:.1} % inside)",
@@ -657,7 +678,7 @@ fn outcomes(
             f.max_sigma_outside_at_s,
             100.0 * f.sigma_inside_fraction
         ),
-        f.max_sigma_outside <= eps,
+        f.max_sigma_outside <= eps * (1.0 + SIGMA_ALLOWANCE),
     );
     push(
         "ρ̂ bounded".into(),

@@ -3,7 +3,9 @@
 //! Sawyer behind the project's UDP interface (`crate::emulate_sensors`).
 //! `bridge emulate all --config FILE`: every emulator a `bridge run` configuration talks to, in
 //! one process, on the emulated world (for transport: the Sawyer and the Net F/T on
-//! `hil_tests::plug::TransportWorld`, see [`crate::demo::start_transport_emulators`]).
+//! `hil_tests::plug::TransportWorld`, see [`crate::demo::start_transport_emulators`]; for the
+//! handover: the Franka with its Hand and the Awinda station with the hand MTw on
+//! `hil_tests::plug::HandoverWorld`, see [`crate::demo_handover::start_handover_emulators`]).
 
 use std::net::IpAddr;
 
@@ -27,7 +29,8 @@ pub enum EmulateTarget {
     /// Xsens Awinda station or dongle with MTws on a pseudo-terminal (Xbus serial).
     Mtw(crate::xsens_cmd::MtwEmulateArgs),
     /// Every device of a `bridge run` configuration, on the emulated world (transport: the
-    /// Sawyer and the Net F/T, with the guiding hand), at the configuration's addresses.
+    /// Sawyer and the Net F/T, with the guiding hand; handover: the Franka with its Hand and
+    /// the Awinda station, with the handover partner), at the configuration's addresses.
     All(AllArgs),
 }
 
@@ -54,6 +57,9 @@ pub struct AllArgs {
 pub fn run_all(args: &AllArgs) -> anyhow::Result<()> {
     use anyhow::Context as _;
     let loaded = crate::config::load(&args.config)?;
+    if let Some(params) = loaded.config.handover() {
+        return run_all_handover(args, &loaded, params);
+    }
     let world = crate::demo::transport_world_config(
         loaded.config.transport(),
         args.path_seconds,
@@ -91,6 +97,85 @@ pub fn run_all(args: &AllArgs) -> anyhow::Result<()> {
         );
         Ok(())
     })
+}
+
+/// Waits for `--duration` or Ctrl-C.
+async fn wait_for_end(duration: Option<f64>) -> anyhow::Result<()> {
+    use anyhow::Context as _;
+    match duration {
+        Some(s) if s.is_finite() && s >= 0.0 => {
+            tokio::select! {
+                () = tokio::time::sleep(std::time::Duration::from_secs_f64(s)) => {}
+                r = tokio::signal::ctrl_c() => r.context("waiting for Ctrl-C")?,
+            }
+        }
+        Some(s) => anyhow::bail!("--duration must be a non-negative number, got {s}"),
+        None => tokio::signal::ctrl_c()
+            .await
+            .context("waiting for Ctrl-C")?,
+    }
+    Ok(())
+}
+
+/// `emulate all` for a handover configuration: the Franka (+ Hand) on the configuration's
+/// address, the station on a pty linked at `sensors.mtw.port`, on the handover world (four
+/// objects; the operator's script starts 0.5 s after the first commanded torque).
+fn run_all_handover(
+    args: &AllArgs,
+    loaded: &crate::config::LoadedConfig,
+    params: &controllers::handover::HandoverParams,
+) -> anyhow::Result<()> {
+    let world = crate::demo_handover::handover_world_config(params, 4, args.seed)?;
+    let rt = tokio::runtime::Runtime::new()?;
+    let emu = {
+        let _guard = rt.enter();
+        crate::demo_handover::start_handover_emulators(
+            &loaded.config,
+            world,
+            FaultConfig::default(),
+            false,
+        )?
+    };
+    eprintln!(
+        "emulate all ({}): Franka FCI {}, Hand {}, Awinda station {}; the operator starts 0.5 s after the first commanded torque (Ctrl-C to stop)",
+        loaded.path,
+        emu.franka.addr,
+        emu.franka
+            .gripper_addr
+            .map_or_else(String::new, |a| a.to_string()),
+        loaded
+            .config
+            .sensors
+            .mtw
+            .as_ref()
+            .map_or_else(String::new, |m| m.port.clone()),
+    );
+    rt.block_on(wait_for_end(args.duration))?;
+    let (phase, returned, events) = {
+        let w = emu.world.lock();
+        (
+            w.operator().phase(),
+            w.operator().returned().to_vec(),
+            w.events().len(),
+        )
+    };
+    println!(
+        "{}",
+        serde_json::json!({
+            "franka": {
+                "connections": emu.franka.stats.connections.load(std::sync::atomic::Ordering::Relaxed),
+                "motions_started": emu.franka.stats.motions_started.load(std::sync::atomic::Ordering::Relaxed),
+                "reflexes": emu.franka.stats.reflexes.load(std::sync::atomic::Ordering::Relaxed),
+            },
+            "station_frames": emu.station.sent().len(),
+            "operator_phase": format!("{phase:?}"),
+            "objects_returned": returned,
+            "world_events": events,
+        })
+    );
+    drop(emu);
+    rt.shutdown_timeout(std::time::Duration::from_millis(200));
+    Ok(())
 }
 
 /// Options of `bridge emulate franka`.

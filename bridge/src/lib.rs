@@ -11,6 +11,7 @@ pub mod emulate_sensors;
 pub mod inspect;
 pub mod model_cmd;
 pub mod plot;
+pub mod recover_cmd;
 pub mod replay;
 pub mod rt;
 pub mod run;

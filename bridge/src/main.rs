@@ -67,6 +67,13 @@ enum Command {
         #[arg(long)]
         capture: Option<std::path::PathBuf>,
     },
+    /// Recover a Franka from a reflex (AutomaticErrorRecovery) and report its robot mode
+    /// (exit 0: idle without errors, 1: not recovered).
+    Recover {
+        /// The configuration file (TOML) with `[robot.franka]`.
+        #[arg(long)]
+        config: std::path::PathBuf,
+    },
     /// Paper B's transport experiments or paper A's handover closed loop on localhost: world,
     /// emulators and the bridge in one process; exit 0 only if the run met the outcomes.
     Demo {
@@ -288,6 +295,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             }
             Ok(if report.passed() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
+        }
+        Command::Recover { config } => {
+            let loaded = bridge::config::load(&config)?;
+            let report = bridge::recover_cmd::recover(&loaded.config)?;
+            println!("{}", report.summary_text());
+            Ok(if report.recovered() {
                 ExitCode::SUCCESS
             } else {
                 ExitCode::FAILURE

@@ -106,3 +106,92 @@ channels = ["cycles", "signals", "timing"]
     );
     assert!(moved > 0.01, "the tool moved only {moved} m");
 }
+
+/// `bridge emulate all` with a handover configuration: the Franka (+ Hand) on the configured
+/// address, the Awinda station on a pty linked at `sensors.mtw.port`, on the handover world;
+/// `bridge run` calibrates the hand MTw, connects and reaches toward the operator's hand.
+#[test]
+fn emulate_all_serves_a_handover_config_that_bridge_run_drives() {
+    let dir = std::env::temp_dir().join(format!("bridge-emulate-all-h-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let link = dir.join("mtw-station");
+    let shipped = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs/handover-panda-emulated.toml"),
+    )
+    .unwrap();
+    let (arm, hand) = (free_tcp(), free_tcp());
+    let text = shipped
+        .replace(
+            "address = \"127.0.0.1\"",
+            &format!("address = \"127.0.0.1:{arm}\"\ngripper_address = \"127.0.0.1:{hand}\""),
+        )
+        .replace(
+            "\"/tmp/hrc-mtw-station\"",
+            &format!("{:?}", link.display().to_string()),
+        )
+        // As in run_handover.rs: this shared VM delays the unpinned RT thread by several ms.
+        .replace(
+            "robot_state_max_age_cycles = 3.0",
+            "robot_state_max_age_cycles = 15.0",
+        );
+    let file = dir.join("handover.toml");
+    std::fs::write(&file, &text).unwrap();
+    let mut emulators = Command::new(env!("CARGO_BIN_EXE_bridge"))
+        .args(["emulate", "all", "--config"])
+        .arg(&file)
+        .args(["--duration", "12"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("bridge emulate all starts");
+    let t0 = std::time::Instant::now();
+    while !link.exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "no station pty at {}",
+            link.display()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let capture = dir.join("run.mcap");
+    let report = run(
+        &bridge::config::load(&file).unwrap(),
+        RunOptions {
+            seconds: Some(4.0),
+            handle_signals: false,
+            capture_path: Some(capture.clone()),
+            command_line: "test".into(),
+            ..RunOptions::default()
+        },
+    );
+    let _ = emulators.kill();
+    let out = emulators.wait_with_output().unwrap();
+    let report = report.expect("the run connects to the emulators");
+    println!(
+        "{}\n{}",
+        report.summary_text(),
+        String::from_utf8_lossy(&out.stdout)
+    );
+    assert_eq!(report.stop_reason, Some(StopReason::EndOfRun));
+    assert!(report.cycles > 3000, "{} cycles", report.cycles);
+
+    // The arm reached toward the operator's hand: the position error fell.
+    let bytes = std::fs::read(&capture).unwrap();
+    let mut errors = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == "/handover/cycle" {
+            let c = pb::HandoverCycle::decode(&m.data[..]).unwrap();
+            if c.controller_ran {
+                errors.push(c.position_error_norm);
+            }
+        }
+    }
+    let (first, last) = (errors[0], *errors.last().unwrap());
+    println!("position error {first:.3} m → {last:.3} m");
+    assert!(
+        last < 0.5 * first,
+        "the arm approached the hand: {first} → {last}"
+    );
+}

@@ -11,7 +11,8 @@ use std::time::{Duration, Instant};
 use protocol::fci::{
     CommandKind, ConnectRequest, ConnectResponse, ConnectStatus, DEFAULT_MAX_MESSAGE,
     GetRobotModelResponse, GetRobotModelStatus, Header, LoadModelLibraryResponse,
-    LoadModelLibraryStatus, Request, Response, RobotCommand, RobotState, STATE_MAX_SIZE, Version,
+    LoadModelLibraryStatus, Request, Response, RobotCommand, RobotMode, RobotState, STATE_MAX_SIZE,
+    Version,
 };
 use tokio::io::AsyncWriteExt;
 use tokio::net::{TcpListener, TcpStream};
@@ -156,6 +157,9 @@ pub struct EmulatorStats {
     pub last_motion: Mutex<MotionCounters>,
     /// Names of the reflex_reason bits of the last abort.
     pub last_reflex: Mutex<Vec<String>>,
+    /// The errors of a reflex not yet recovered: a new connection starts in Reflex with them
+    /// (the robot keeps its error state across reconnects until AutomaticErrorRecovery).
+    pub latched_errors: Mutex<Option<protocol::fci::Errors>>,
     /// The commands the robot accepted for their cycle, in order, across connections (the
     /// first [`EmulatorConfig::record_commands`]).
     pub received: Mutex<Vec<ReceivedCommand>>,
@@ -589,11 +593,14 @@ async fn serve_connection(
 
     let (to_rt, rt_rx) = mpsc::channel::<ToRt>();
     let (rt_tx, mut from_rt) = tmpsc::unbounded_channel::<FromRt>();
-    let core = RobotCore::new(version, {
+    let mut core = RobotCore::new(version, {
         let mut p = (config.physics)();
         p.reset(config.initial_q);
         p
     });
+    if let Some(errors) = stats.latched_errors.lock().ok().and_then(|l| *l) {
+        core.latch_errors(errors);
+    }
     let faults = FaultInjector::new(config.faults.clone());
     let rt_stats = stats.clone();
     let record_commands = config.record_commands;
@@ -823,7 +830,21 @@ fn rt_loop(
                 .commands_missed
                 .fetch_add(1 + u64::from(extra), Ordering::Relaxed);
         }
-        if let Some((id, resp)) = core.tick(chosen.as_ref()) {
+        let mode_before = core.state().robot_mode;
+        let tick_result = core.tick(chosen.as_ref());
+        let mode_after = core.state().robot_mode;
+        if mode_after != mode_before {
+            // Latch a reflex for later connections; a recovery (back to Idle) clears it.
+            let latched = match mode_after {
+                RobotMode::Reflex => Some(Some(core.state().errors)),
+                RobotMode::Idle => Some(None),
+                _ => None,
+            };
+            if let (Some(v), Ok(mut l)) = (latched, stats.latched_errors.lock()) {
+                *l = v;
+            }
+        }
+        if let Some((id, resp)) = tick_result {
             if let Response::Move(status) = &resp {
                 let c = core.motion_counters();
                 tracing::info!(

@@ -430,6 +430,15 @@ impl RobotCore {
         self.state.robot_mode = RobotMode::Idle;
     }
 
+    /// Starts in the error state a previous connection left (the robot keeps its reflex across
+    /// reconnects): `robot_mode` Reflex with `errors`, Moves refused until an
+    /// AutomaticErrorRecovery succeeds.
+    pub fn latch_errors(&mut self, errors: Errors) {
+        self.state.errors = errors;
+        self.state.robot_mode = RobotMode::Reflex;
+        self.fill_state();
+    }
+
     fn reflex(&mut self, flag: ErrorFlag) {
         self.state.errors.set(flag, true);
         self.state.reflex_reason.set(flag, true);
