@@ -102,7 +102,7 @@ fn an_offered_object_is_grasped_carried_with_its_payload_and_taken_back() {
         w.events().is_empty(),
         "the TCP is far from the hand: no offer"
     );
-    assert_eq!(hand.lock().unwrap().state().is_grasped, false);
+    assert!(!hand.lock().unwrap().state().is_grasped);
 
     // The arm at the hand with the hand's orientation: the object is offered.
     let h = w.hand().clone();
@@ -277,8 +277,10 @@ fn the_hand_mtw_senses_the_eq_18_angles_relative_to_calibration() {
 #[test]
 fn the_scene_is_deterministic_and_seeded() {
     let run = |seed: u64| {
-        let mut cfg = HandoverWorldConfig::default();
-        cfg.seed = seed;
+        let cfg = HandoverWorldConfig {
+            seed,
+            ..HandoverWorldConfig::default()
+        };
         let w = SharedHandoverWorld::new(cfg);
         let hand = Arc::new(Mutex::new(HandSim::new(HandConfig::default())));
         w.lock().set_fingers(Box::new(hand));
