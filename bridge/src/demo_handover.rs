@@ -49,6 +49,14 @@ pub enum HandoverFault {
         /// Length (ms).
         stall_ms: u64,
     },
+    /// The station's serial port disappears `at_s` into the operator's script (while the hand
+    /// rests in the calibration pose) and comes back `for_s` later.
+    ImuUnplug {
+        /// Script time of the unplug (s).
+        at_s: f64,
+        /// How long the port is gone (s).
+        for_s: f64,
+    },
 }
 
 /// Options of `bridge demo handover`.
@@ -72,6 +80,10 @@ pub struct HandoverDemoOptions {
     pub seed: u64,
     /// `safety.robot_state_max_age_cycles` instead of the configuration's (see the tests).
     pub state_budget_cycles: Option<f64>,
+    /// `sensors.mtw.calibration_samples` instead of the configuration's.
+    pub calibration_samples: Option<u32>,
+    /// `safety.imu_stop_age_ms` instead of the configuration's.
+    pub imu_stop_age_ms: Option<f64>,
     /// The plotter; none: no figures.
     pub plot: Option<PlotHook>,
 }
@@ -88,6 +100,8 @@ impl Default for HandoverDemoOptions {
             objects: 4,
             seed: 11,
             state_budget_cycles: None,
+            calibration_samples: None,
+            imu_stop_age_ms: None,
             plot: None,
         }
     }
@@ -594,6 +608,15 @@ fn outcomes(
         );
         return o;
     }
+    if let Some(HandoverFault::ImuUnplug { .. }) = fault {
+        push(
+            "IMU port lost → hold, then resume".into(),
+            "held reference, then the handover below".into(),
+            "—",
+            format!("{} hold cycles", f.imu_hold_cycles),
+            f.imu_hold_cycles > 0,
+        );
+    }
     let opt = |v: Option<f64>, k: f64, unit: &str, digits: usize| {
         v.map_or_else(
             || "—".to_owned(),
@@ -747,7 +770,7 @@ fn fault_config(fault: Option<HandoverFault>, seed: u64) -> FaultConfig {
             only_in_motion: true,
             ..FaultConfig::default()
         },
-        None => FaultConfig::default(),
+        Some(HandoverFault::ImuUnplug { .. }) | None => FaultConfig::default(),
     }
 }
 
@@ -773,7 +796,7 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
         .enable_all()
         .build()
         .context("starting the emulators' runtime")?;
-    let emu = {
+    let mut emu = {
         let _guard = io.enter();
         start_handover_emulators(
             &loaded.config,
@@ -782,16 +805,46 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
             true,
         )?
     };
+    // A port that can disappear and come back under the same name: a pty behind a link.
+    let station_link = opts.out.join("mtw-station");
+    let spawn_station = |link: Option<&Path>| {
+        let _guard = io.enter();
+        StationEmulator::spawn(
+            StationEmulatorConfig::with_mtws(1),
+            vec![emu.world.hand_mtw()],
+            link,
+        )
+        .context("starting the Awinda station emulator")
+    };
+    let unplug = match opts.fault {
+        Some(HandoverFault::ImuUnplug { at_s, for_s }) => {
+            let _ = std::fs::remove_file(&station_link);
+            let linked = spawn_station(Some(&station_link))?;
+            emu.station = linked;
+            Some((at_s, for_s))
+        }
+        _ => None,
+    };
     if let RobotConfig::Franka(f) = &mut loaded.config.robot {
         f.address = emu.franka.addr.to_string();
         f.gripper_address = emu.franka.gripper_addr.map(|a| a.to_string());
     }
     if let Some(m) = &mut loaded.config.sensors.mtw {
-        m.port = emu.station.slave_path().display().to_string();
+        m.port = if unplug.is_some() {
+            station_link.display().to_string()
+        } else {
+            emu.station.slave_path().display().to_string()
+        };
         m.hand_device_id = None;
+        if let Some(n) = opts.calibration_samples {
+            m.calibration_samples = n;
+        }
     }
     if let Some(b) = opts.state_budget_cycles {
         loaded.config.safety.robot_state_max_age_cycles = b;
+    }
+    if let Some(a) = opts.imu_stop_age_ms {
+        loaded.config.safety.imu_stop_age_ms = a;
     }
     if opts.progress {
         eprintln!(
@@ -823,6 +876,8 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
     let cap = Duration::from_secs_f64(opts.seconds + 30.0);
     let mut last_progress = Instant::now();
     let mut done_at: Option<Instant> = None;
+    let mut unplugged_at: Option<Instant> = None;
+    let mut replugged = false;
     while !runner.is_finished() {
         std::thread::sleep(Duration::from_millis(50));
         let (phase, truth, returned, started) = {
@@ -834,6 +889,25 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
                 g.script_start().map(|s| g.time() - s),
             )
         };
+        if let Some((at_s, for_s)) = unplug {
+            if unplugged_at.is_none() && started.is_some_and(|s| s >= at_s) {
+                // The linked pty closes (its link goes with it); an unlinked one takes its place.
+                emu.station = spawn_station(None)?;
+                unplugged_at = Some(Instant::now());
+                if opts.progress {
+                    eprintln!("demo: the MTw station's serial port disappears now");
+                }
+            }
+            if !replugged
+                && unplugged_at.is_some_and(|t| t.elapsed() >= Duration::from_secs_f64(for_s))
+            {
+                emu.station = spawn_station(Some(&station_link))?;
+                replugged = true;
+                if opts.progress {
+                    eprintln!("demo: the MTw station's serial port is back");
+                }
+            }
+        }
         if phase == hil_tests::world::operator::HandoverPhase::Done && done_at.is_none() {
             done_at = Some(Instant::now());
         }

@@ -135,6 +135,41 @@ fn five_percent_random_fci_packet_loss_still_completes_the_handover() {
     assert_eq!(f.reflexes, 0);
 }
 
+/// The station's serial port disappears while the hand rests in the calibration pose and
+/// comes back 0.3 s later: the run holds its reference on the stale hand orientation, the
+/// station driver reconnects, the bridge recalibrates (eq. 18) and the handover resumes and
+/// completes. The hold may last beyond the shipped 1 s (silence detection, backoff, the
+/// station's handshake and join, 20 calibration samples), so the stop age is 3 s here.
+#[test]
+fn the_imu_port_disappears_and_comes_back_the_handover_holds_then_resumes() {
+    let r = run(
+        "unplug",
+        HandoverDemoOptions {
+            objects: 1,
+            fault: Some(HandoverFault::ImuUnplug {
+                at_s: 0.2,
+                for_s: 0.3,
+            }),
+            seconds: 40.0,
+            calibration_samples: Some(20),
+            imu_stop_age_ms: Some(3000.0),
+            ..HandoverDemoOptions::default()
+        },
+    );
+    assert_passed(&r);
+    let f = &r.figures;
+    assert!(f.imu_hold_cycles > 100, "held {} cycles", f.imu_hold_cycles);
+    let o = &f.objects[0];
+    assert!(o.grasped && o.released && o.returned, "{o:?}");
+    let inspect = bridge::inspect::inspect_file(&r.capture).unwrap();
+    let reasons: Vec<&str> = inspect
+        .safety_events
+        .iter()
+        .map(|e| e.reason.as_str())
+        .collect();
+    assert!(reasons.contains(&"imu_stale_hold"), "{reasons:?}");
+}
+
 /// The robot's state stream (and so the bridge's commands) stalls 30 ms into the motion: the
 /// robot counts 20 missed commands and reflexes (communication_constraints_violation); the run
 /// reports it (exit 3, on /safety) and damps. The robot keeps the reflex for a new connection:
