@@ -49,6 +49,14 @@ pub enum HandoverFault {
         /// Length (ms).
         stall_ms: u64,
     },
+    /// `bytes` of line noise (no preamble byte 0xFA) on the station's serial line `at_s` into
+    /// the operator's script.
+    SerialGarbage {
+        /// Script time (s).
+        at_s: f64,
+        /// Number of bytes.
+        bytes: usize,
+    },
     /// The station's serial port disappears `at_s` into the operator's script (while the hand
     /// rests in the calibration pose) and comes back `for_s` later.
     ImuUnplug {
@@ -270,6 +278,12 @@ pub struct HandoverFigures {
     pub imu_hold_cycles: u64,
     /// State packets the loop did not see (sum of state gaps − 1).
     pub lost_states: u64,
+    /// Garbage bytes the station emulator wrote on the serial line.
+    pub serial_garbage_sent: u64,
+    /// Bytes the station driver skipped while resynchronising (its link counters).
+    pub serial_skipped_bytes: u64,
+    /// Serial sessions that ended and were retried.
+    pub serial_reconnects: u64,
 }
 
 /// What `bridge demo handover` did.
@@ -608,6 +622,18 @@ fn outcomes(
         );
         return o;
     }
+    if let Some(HandoverFault::SerialGarbage { .. }) = fault {
+        push(
+            "serial garbage → resynchronised, counted".into(),
+            "skipped = injected > 0".into(),
+            "—",
+            format!(
+                "{} injected, {} skipped",
+                f.serial_garbage_sent, f.serial_skipped_bytes
+            ),
+            f.serial_garbage_sent > 0 && f.serial_skipped_bytes == f.serial_garbage_sent,
+        );
+    }
     if let Some(HandoverFault::ImuUnplug { .. }) = fault {
         push(
             "IMU port lost → hold, then resume".into(),
@@ -770,7 +796,9 @@ fn fault_config(fault: Option<HandoverFault>, seed: u64) -> FaultConfig {
             only_in_motion: true,
             ..FaultConfig::default()
         },
-        Some(HandoverFault::ImuUnplug { .. }) | None => FaultConfig::default(),
+        Some(HandoverFault::ImuUnplug { .. } | HandoverFault::SerialGarbage { .. }) | None => {
+            FaultConfig::default()
+        }
     }
 }
 
@@ -877,6 +905,7 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
     let mut last_progress = Instant::now();
     let mut done_at: Option<Instant> = None;
     let mut unplugged_at: Option<Instant> = None;
+    let mut garbage_done = false;
     let mut replugged = false;
     while !runner.is_finished() {
         std::thread::sleep(Duration::from_millis(50));
@@ -889,6 +918,20 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
                 g.script_start().map(|s| g.time() - s),
             )
         };
+        if let Some(HandoverFault::SerialGarbage { at_s, bytes }) = opts.fault
+            && !garbage_done
+            && started.is_some_and(|s| s >= at_s)
+        {
+            // Odd bytes: never the preamble 0xFA.
+            let noise: Vec<u8> = (0..bytes)
+                .map(|i| (i as u8).wrapping_mul(37).wrapping_add(opts.seed as u8) | 0x01)
+                .collect();
+            emu.station.inject_garbage(&noise);
+            garbage_done = true;
+            if opts.progress {
+                eprintln!("demo: {bytes} bytes of garbage on the serial line now");
+            }
+        }
         if let Some((at_s, for_s)) = unplug {
             if unplugged_at.is_none() && started.is_some_and(|s| s >= at_s) {
                 // The linked pty closes (its link goes with it); an unlinked one takes its place.
@@ -939,6 +982,7 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
         .join()
         .map_err(|_| anyhow::anyhow!("the run thread panicked"))??;
     let reflexes = emu.franka.stats.reflexes.load(Ordering::Relaxed);
+    let garbage_sent = emu.station.garbage_sent();
     let (trace, events) = {
         let g = emu.world.lock();
         (g.trace().to_vec(), g.events().to_vec())
@@ -949,7 +993,12 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
     let truth_csv = opts.out.join("handover-world.csv");
     write_truth_csv(&truth_csv, &trace)?;
     let cycles = read_cycles(&run.capture_path)?;
-    let figures = evaluate(&cycles, &events, &world_cfg, reflexes);
+    let mut figures = evaluate(&cycles, &events, &world_cfg, reflexes);
+    figures.serial_garbage_sent = garbage_sent;
+    if let Some(l) = run.serial_link {
+        figures.serial_skipped_bytes = l.garbage_bytes;
+        figures.serial_reconnects = l.reconnects;
+    }
     let outcomes = outcomes(&params, &figures, &run, opts.fault);
     let plots = match opts.plot {
         Some(plot) => plot(&run.capture_path, &opts.out)?,

@@ -159,6 +159,7 @@ fn the_imu_port_disappears_and_comes_back_the_handover_holds_then_resumes() {
     assert_passed(&r);
     let f = &r.figures;
     assert!(f.imu_hold_cycles > 100, "held {} cycles", f.imu_hold_cycles);
+    assert!(f.serial_reconnects >= 1, "{f:?}");
     let o = &f.objects[0];
     assert!(o.grasped && o.released && o.returned, "{o:?}");
     let inspect = bridge::inspect::inspect_file(&r.capture).unwrap();
@@ -168,6 +169,31 @@ fn the_imu_port_disappears_and_comes_back_the_handover_holds_then_resumes() {
         .map(|e| e.reason.as_str())
         .collect();
     assert!(reasons.contains(&"imu_stale_hold"), "{reasons:?}");
+}
+
+/// 200 bytes of line noise on the station's serial line while the hand turns: the station
+/// driver resynchronises on the next preamble and counts exactly the injected bytes as skipped
+/// (its link counters in the run report), and the handover completes.
+#[test]
+fn garbage_on_the_serial_line_is_resynchronised_and_counted() {
+    let r = run(
+        "garbage",
+        HandoverDemoOptions {
+            objects: 1,
+            fault: Some(HandoverFault::SerialGarbage {
+                at_s: 3.0,
+                bytes: 200,
+            }),
+            seconds: 40.0,
+            ..HandoverDemoOptions::default()
+        },
+    );
+    assert_passed(&r);
+    let f = &r.figures;
+    assert_eq!(f.serial_garbage_sent, 200);
+    assert_eq!(f.serial_skipped_bytes, 200);
+    let o = &f.objects[0];
+    assert!(o.grasped && o.released && o.returned, "{o:?}");
 }
 
 /// The robot's state stream (and so the bridge's commands) stalls 30 ms into the motion: the

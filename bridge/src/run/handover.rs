@@ -67,6 +67,7 @@ async fn mtw_task(
     mut hand_slot: SlotWriter<HandSample>,
     calibrated: tokio::sync::oneshot::Sender<u32>,
     tap: drivers::tap::WireTap,
+    link_stats: Arc<std::sync::Mutex<drivers::xsens::driver::LinkStats>>,
 ) {
     let mut dcfg = StationDriverConfig::new(m.port.clone());
     dcfg.baud = m.baud;
@@ -82,6 +83,9 @@ async fn mtw_task(
     let mut calibrated = Some(calibrated);
     let mut sample = HandSample::default();
     while let Some(event) = driver.next().await {
+        if let Ok(mut l) = link_stats.lock() {
+            *l = driver.stats();
+        }
         match event {
             StationEvent::Measuring { update_rate } => {
                 tracing::info!("MTw station measuring at {update_rate} Hz");
@@ -242,12 +246,16 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
     let (cal_tx, cal_rx) = tokio::sync::oneshot::channel();
     let (mtw_tap, mtw_tap_r) = drivers::tap::wire_tap("mtw", super::TAP_BYTES);
     let (franka_tap, franka_tap_r) = drivers::tap::wire_tap("franka", FRANKA_TAP_BYTES);
+    let link_stats = Arc::new(std::sync::Mutex::new(
+        drivers::xsens::driver::LinkStats::default(),
+    ));
     runtime.spawn(mtw_task(
         m.clone(),
         orientation_config(m, params),
         hand_w,
         cal_tx,
         mtw_tap,
+        Arc::clone(&link_stats),
     ));
     let wait = Duration::from_secs_f64(m.join_timeout_s) + Duration::from_secs(10);
     let hand_id = runtime
@@ -395,6 +403,7 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
         commands_sent: end.commands_sent,
         taps: rec.taps,
         capture: rec.capture,
+        serial_link: Some(*link_stats.lock().unwrap_or_else(|p| p.into_inner())),
     })
 }
 

@@ -96,6 +96,9 @@ pub struct RunReport {
     pub taps: Vec<record::TapReport>,
     /// The capture writer's summary.
     pub capture: CaptureSummary,
+    /// The MTw station's serial-link counters (handover runs): frames, garbage bytes skipped
+    /// while resynchronising, reconnects.
+    pub serial_link: Option<drivers::xsens::driver::LinkStats>,
 }
 
 impl RunReport {
@@ -551,6 +554,7 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
         commands_sent,
         taps: rec.taps,
         capture: rec.capture,
+        serial_link: None,
     })
 }
 

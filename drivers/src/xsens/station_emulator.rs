@@ -574,6 +574,8 @@ struct Shared {
     sent: Mutex<VecDeque<SentSnapshot>>,
     truth: Mutex<VecDeque<TruthRecord>>,
     frames_out: Mutex<u64>,
+    /// Garbage to write before the next frame, and the bytes of it written so far.
+    garbage: Mutex<(Vec<u8>, u64)>,
 }
 
 const LOG_LEN: usize = 65536;
@@ -619,6 +621,17 @@ impl StationEmulator {
         lock(&self.shared.sent).iter().cloned().collect()
     }
 
+    /// Writes `bytes` of line noise on the serial line before the next data frame (a client
+    /// must resynchronise on the next preamble).
+    pub fn inject_garbage(&self, bytes: &[u8]) {
+        lock(&self.shared.garbage).0.extend_from_slice(bytes);
+    }
+
+    /// Garbage bytes written so far.
+    pub fn garbage_sent(&self) -> u64 {
+        lock(&self.shared.garbage).1
+    }
+
     /// Ground truth of the snapshots generated so far (the last 65536).
     pub fn truth(&self) -> Vec<TruthRecord> {
         lock(&self.shared.truth).iter().copied().collect()
@@ -662,6 +675,10 @@ async fn run_station(pty: Pty, mut device: StationDevice, shared: Arc<Shared>) {
                 }
             }
             _ = ticker.tick() => {
+                let noise = std::mem::take(&mut lock(&shared.garbage).0);
+                if !noise.is_empty() && matches!(pty.write_within(&noise, Duration::from_millis(50)).await, Ok(true)) {
+                    lock(&shared.garbage).1 += noise.len() as u64;
+                }
                 device.set_time(start.elapsed().as_secs_f64());
                 let frames = device.next_frame();
                 {
