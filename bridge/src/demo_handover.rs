@@ -951,11 +951,13 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
                 }
             }
         }
-        if phase == hil_tests::world::operator::HandoverPhase::Done && done_at.is_none() {
+        let all_back = returned >= world_cfg.operator.objects.len()
+            || phase == hil_tests::world::operator::HandoverPhase::Done;
+        if all_back && done_at.is_none() {
             done_at = Some(Instant::now());
         }
-        // One more second after the last object is back, then the planned stop.
-        let finished = done_at.is_some_and(|t| t.elapsed() > Duration::from_secs(1));
+        // Half a second after the last object is back with the operator, the planned stop.
+        let finished = done_at.is_some_and(|t| t.elapsed() > Duration::from_millis(500));
         let too_long = started.is_some_and(|s| s > opts.seconds) || begin.elapsed() > cap;
         if finished || too_long {
             stop.store(true, Ordering::SeqCst);
