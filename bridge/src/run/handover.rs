@@ -46,9 +46,6 @@ use crate::config::{Config, FrankaConfig, LoadedConfig, MtwConfig};
 use crate::rt::{SlotReader, SlotWriter, latest_value, log_ring, monotonic_ns};
 use crate::safety::{FrankaLimits, FrankaSupervisor, StopReason};
 
-/// Epsilon of a grasp's width check (libfranka's default 5 mm each way).
-const GRASP_EPSILON_M: f64 = 0.005;
-
 /// The orientation pipeline's settings for the run.
 fn orientation_config(m: &MtwConfig, params: &HandoverParams) -> OrientationConfig {
     OrientationConfig {
@@ -70,6 +67,7 @@ async fn mtw_task(
     mut hand_slot: SlotWriter<HandSample>,
     calibrated: tokio::sync::oneshot::Sender<u32>,
     tap: drivers::tap::WireTap,
+    link_stats: Arc<std::sync::Mutex<drivers::xsens::driver::LinkStats>>,
 ) {
     let mut dcfg = StationDriverConfig::new(m.port.clone());
     dcfg.baud = m.baud;
@@ -85,6 +83,9 @@ async fn mtw_task(
     let mut calibrated = Some(calibrated);
     let mut sample = HandSample::default();
     while let Some(event) = driver.next().await {
+        if let Ok(mut l) = link_stats.lock() {
+            *l = driver.stats();
+        }
         match event {
             StationEvent::Measuring { update_rate } => {
                 tracing::info!("MTw station measuring at {update_rate} Hz");
@@ -182,11 +183,8 @@ async fn gripper_task(
                 width,
                 speed,
                 force,
-            } => {
-                gripper
-                    .grasp(width, speed, force, GRASP_EPSILON_M, GRASP_EPSILON_M)
-                    .await
-            }
+                epsilon,
+            } => gripper.grasp(width, speed, force, epsilon, epsilon).await,
             GripperRequest::Open { width, speed } => gripper.move_to(width, speed).await,
             GripperRequest::None => continue,
         };
@@ -248,12 +246,16 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
     let (cal_tx, cal_rx) = tokio::sync::oneshot::channel();
     let (mtw_tap, mtw_tap_r) = drivers::tap::wire_tap("mtw", super::TAP_BYTES);
     let (franka_tap, franka_tap_r) = drivers::tap::wire_tap("franka", FRANKA_TAP_BYTES);
+    let link_stats = Arc::new(std::sync::Mutex::new(
+        drivers::xsens::driver::LinkStats::default(),
+    ));
     runtime.spawn(mtw_task(
         m.clone(),
         orientation_config(m, params),
         hand_w,
         cal_tx,
         mtw_tap,
+        Arc::clone(&link_stats),
     ));
     let wait = Duration::from_secs_f64(m.join_timeout_s) + Duration::from_secs(10);
     let hand_id = runtime
@@ -403,6 +405,7 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
         commands_sent: end.commands_sent,
         taps: rec.taps,
         capture: rec.capture,
+        serial_link: Some(*link_stats.lock().unwrap_or_else(|p| p.into_inner())),
     })
 }
 
