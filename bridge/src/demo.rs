@@ -194,6 +194,32 @@ pub struct Outcome {
     pub pass: bool,
 }
 
+/// The outcome rows of a demo's summary table (header first); `widths` are those of the
+/// measured, bound and paper columns.
+pub(crate) fn outcome_rows(outcomes: &[Outcome], widths: [usize; 3]) -> String {
+    let w = outcomes
+        .iter()
+        .map(|o| o.name.chars().count())
+        .max()
+        .unwrap_or(0);
+    let [m, b, p] = widths;
+    let mut s = format!(
+        "  {:<w$}  {:<m$}  {:<b$}  {:<p$}  result\n",
+        "outcome", "measured", "bound", "paper"
+    );
+    for o in outcomes {
+        s.push_str(&format!(
+            "  {:<w$}  {:<m$}  {:<b$}  {:<p$}  {}\n",
+            o.name,
+            o.measured,
+            o.bound,
+            o.paper,
+            if o.pass { "ok" } else { "FAILED" }
+        ));
+    }
+    s
+}
+
 /// The figures of one transport run.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct TransportFigures {
@@ -267,26 +293,7 @@ impl DemoReport {
             self.experiment,
             if self.passed() { "PASS" } else { "FAIL" }
         );
-        let w = self
-            .outcomes
-            .iter()
-            .map(|o| o.name.chars().count())
-            .max()
-            .unwrap_or(0);
-        s.push_str(&format!(
-            "  {:<w$}  {:<24}  {:<22}  {:<10}  result\n",
-            "outcome", "measured", "bound", "paper"
-        ));
-        for o in &self.outcomes {
-            s.push_str(&format!(
-                "  {:<w$}  {:<24}  {:<22}  {:<10}  {}\n",
-                o.name,
-                o.measured,
-                o.bound,
-                o.paper,
-                if o.pass { "ok" } else { "FAILED" }
-            ));
-        }
+        s.push_str(&outcome_rows(&self.outcomes, [24, 22, 10]));
         let f = &self.figures;
         s.push_str(&format!(
             "  tool path {:.2} m (hand {:.2} m), span X {:.2} Y {:.2} Z {:.2} m, held {:.1} s, {} cycles\n  stop: {}\n  capture: {}\n",
@@ -822,4 +829,26 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
         capture: run.capture_path,
         plots,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outcome_rows_align_columns_and_mark_failures() {
+        let o = |name: &str, pass| Outcome {
+            name: name.into(),
+            bound: "≤ 1°".into(),
+            paper: "0.2°".into(),
+            measured: "0.5°".into(),
+            pass,
+        };
+        let rows = outcome_rows(&[o("roll", true), o("pitch in band", false)], [8, 6, 5]);
+        let lines: Vec<&str> = rows.lines().collect();
+        assert_eq!(lines.len(), 3);
+        assert_eq!(lines[0], "  outcome        measured  bound   paper  result");
+        assert_eq!(lines[1], "  roll           0.5°      ≤ 1°    0.2°   ok");
+        assert_eq!(lines[2], "  pitch in band  0.5°      ≤ 1°    0.2°   FAILED");
+    }
 }

@@ -323,26 +323,7 @@ impl HandoverDemoReport {
             "paper A handover — {}\n",
             if self.passed() { "PASS" } else { "FAIL" }
         );
-        let w = self
-            .outcomes
-            .iter()
-            .map(|o| o.name.chars().count())
-            .max()
-            .unwrap_or(0);
-        s.push_str(&format!(
-            "  {:<w$}  {:<30}  {:<24}  {:<16}  result\n",
-            "outcome", "measured", "bound", "paper"
-        ));
-        for o in &self.outcomes {
-            s.push_str(&format!(
-                "  {:<w$}  {:<30}  {:<24}  {:<16}  {}\n",
-                o.name,
-                o.measured,
-                o.bound,
-                o.paper,
-                if o.pass { "ok" } else { "FAILED" }
-            ));
-        }
+        s.push_str(&crate::demo::outcome_rows(&self.outcomes, [30, 24, 16]));
         let f = &self.figures;
         s.push_str(&format!(
             "  {} cycles, {} failed grasp(s), max ‖σ‖ {:.3} (anywhere), {} hold cycles, {} lost states, {:.0} s wall\n  stop: {}\n  capture: {}\n  world: {}\n",
