@@ -149,6 +149,19 @@ enum DemoScenario {
     },
 }
 
+/// Prints a demo's run summary and outcome table, then the whole report as JSON when asked.
+fn print_demo<T: serde::Serialize>(
+    summary: &str,
+    table: &str,
+    json: Option<&T>,
+) -> anyhow::Result<()> {
+    println!("{summary}\n{table}");
+    if let Some(report) = json {
+        println!("{}", serde_json::to_string_pretty(report)?);
+    }
+    Ok(())
+}
+
 /// The single place the demos' figures get drawn: `bridge plot`'s entry point, into
 /// `OUT/figures`.
 fn plot_into_figures(
@@ -260,10 +273,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     plot: Some(plot_into_figures),
                     ..bridge::demo_handover::HandoverDemoOptions::default()
                 })?;
-            println!("{}\n{}", report.run_summary, report.table());
-            if json {
-                println!("{}", serde_json::to_string_pretty(&report)?);
-            }
+            print_demo(
+                &report.run_summary,
+                &report.table(),
+                json.then_some(&report),
+            )?;
             Ok(if report.passed() {
                 ExitCode::SUCCESS
             } else {
@@ -290,10 +304,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 plot: Some(plot_into_figures),
                 ..bridge::demo::DemoOptions::default()
             })?;
-            println!("{}\n{}", report.run_summary, report.table());
-            if json {
-                println!("{}", serde_json::to_string_pretty(&report)?);
-            }
+            print_demo(
+                &report.run_summary,
+                &report.table(),
+                json.then_some(&report),
+            )?;
             Ok(if report.passed() {
                 ExitCode::SUCCESS
             } else {
