@@ -7,7 +7,8 @@
 //!
 //! Handover runs (`/handover/cycle`, `hrc.capture.v1.HandoverCycle`) give paper A figs. 4–5: the
 //! pose error `pose_error` (m, m, m, rad, rad, rad), ‖σ‖ with the set Ω_σ = {‖σ‖ ≤ ε_σ} (ε_σ
-//! from the recorded configuration, eq. 25) and ρ̂, with the grasp and release phases shaded.
+//! from the recorded configuration, eq. 25) and ρ̂, with the grasp and release phases shaded (and,
+//! in fig. 4, the placing phase, when the arm heads for `q_place` and not for the hand).
 //! Only cycles whose controller ran are drawn; without any, the handover figures are skipped
 //! with a message saying so.
 //!
@@ -134,6 +135,11 @@ fn load(bytes: &[u8]) -> Result<CaptureData> {
         put("rho_hat".to_owned(), c.rho_hat);
         let grasping = matches!(c.phase.as_str(), "grasp" | "release");
         put("grasping".to_owned(), f64::from(u8::from(grasping)));
+        // Placing at q_place: the error to the hand is not what the controller tracks then.
+        put(
+            "placing".to_owned(),
+            f64::from(u8::from(c.phase == "place")),
+        );
     }
     cycles.sort_by_key(|c| c.monotonic_ns);
     for c in cycles {
@@ -794,12 +800,16 @@ fn handover_figures(d: &CaptureData, out: &Path, report: &mut PlotReport) -> Res
             JOINT_COLORS[i],
         );
     }
-    pos.shades.push(Shade::Intervals(grasp.clone(), yellow));
-    ori.shades.push(Shade::Intervals(grasp.clone(), yellow));
+    let placing = intervals(&get(s, "placing"));
+    let grey = RGBColor(190, 190, 190);
+    for p in [&mut pos, &mut ori] {
+        p.shades.push(Shade::Intervals(placing.clone(), grey));
+        p.shades.push(Shade::Intervals(grasp.clone(), yellow));
+    }
     let path = out.join("handover_fig04_pose_error.png");
     let (w, h) = draw_figure(
         &path,
-        "Pose error; yellow: grasp transients (paper A fig. 4)",
+        "Pose error to the hand; yellow: grasp transients; grey: placing at q_place (paper A fig. 4)",
         &[pos, ori],
         t_end,
     )?;
