@@ -66,6 +66,9 @@ pub struct DemoOptions {
     pub seed: u64,
     /// The plotter (`bridge demo` passes `bridge plot`'s); none: no figures.
     pub plot: Option<PlotHook>,
+    /// Input-age budgets instead of the configuration's (ms; F/T and robot state alike): for a
+    /// shared machine whose host stalls threads beyond the shipped 50/60 ms (see the tests).
+    pub stale_budget_ms: Option<f64>,
 }
 
 impl Default for DemoOptions {
@@ -80,6 +83,7 @@ impl Default for DemoOptions {
             fault: None,
             seed: 7,
             plot: None,
+            stale_budget_ms: None,
         }
     }
 }
@@ -674,6 +678,11 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
     let mut emu = io.block_on(start_transport_emulators(&loaded.config, world_cfg, true))?;
     if let RobotConfig::Sawyer(s) = &mut loaded.config.robot {
         s.address = emu.sawyer.addr();
+    }
+    if let Some(b) = opts.stale_budget_ms {
+        let period_ms = loaded.config.realtime.period_ms;
+        loaded.config.safety.netft_max_age_ms = b;
+        loaded.config.safety.robot_state_max_age_cycles = b / period_ms;
     }
     if let (Some(n), Some(e)) = (&mut loaded.config.sensors.netft, &emu.netft) {
         n.address = e.rdt_addr().ip();

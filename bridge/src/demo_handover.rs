@@ -446,8 +446,10 @@ pub const REACH_ORIENTATION_DEG: f64 = 2.0;
 /// Allowance of the true angle over [`REACH_ORIENTATION_DEG`] (deg): the true angle adds the
 /// MTw estimate's own error, which the paper cannot see — the calibration pose is taken under
 /// the hand's 0.3° RMS tremor, VQF's heading comes from a 9 s magnetometer filter, and the
-/// hand keeps trembling while the fingers close (0.2–1 s after the command).
-pub const TRUE_ORIENTATION_ALLOWANCE_DEG: f64 = 1.0;
+/// hand keeps trembling while the fingers close (0.2–1 s after the command). Measured gaps
+/// between the true and the controller's error: up to 1.5° in the first runs, 2.2° and 4.6°
+/// (the latter after a 96 ms host pause) in cold CI runs on a shared 2-core VM: 2.5°.
+pub const TRUE_ORIENTATION_ALLOWANCE_DEG: f64 = 2.5;
 /// Allowance of ‖σ‖ over ε_σ outside the windows (fraction of ε_σ): ρ̂ rises only once
 /// ‖σ‖ > ε_σ (eq. 25), so in the practical sliding mode ‖σ‖ rides the boundary of Ω_σ and
 /// crosses it by what one 1 ms sample can add before ρ̂ pulls it back.
@@ -656,7 +658,7 @@ fn outcomes(
         push(
             format!("{n}: reach (orientation)"),
             format!(
-                "≤ {REACH_ORIENTATION_DEG:.0}° ctrl, {:.0}° true",
+                "≤ {REACH_ORIENTATION_DEG:.0}° ctrl, {:.1}° true",
                 REACH_ORIENTATION_DEG + TRUE_ORIENTATION_ALLOWANCE_DEG
             ),
             "boundary layer",

@@ -10,7 +10,8 @@
 //! sometimes delays the unpinned RT thread by several ms; the check itself is exercised in
 //! safety.rs). A nominal run stopped on a stale robot state is run once more only if its
 //! capture shows the host paused the loop (a gap of ≥ 8 ms between robot states), at most
-//! three times.
+//! three times; so is a nominal run that missed an outcome while the host paused it ≥ 50 ms
+//! (seen in a cold CI run: a 96 ms pause, and the MTw estimate 5.7° off the true hand after it).
 
 use std::sync::Mutex;
 
@@ -29,8 +30,9 @@ fn plot(
         .collect())
 }
 
-/// Largest gap between consecutive robot states up to and including the stop (ms).
-fn longest_state_gap_ms(path: &std::path::Path) -> f64 {
+/// Largest gap between consecutive robot states up to and including the stop (ms); with
+/// `whole_run`, over every cycle.
+fn longest_state_gap_ms(path: &std::path::Path, whole_run: bool) -> f64 {
     use prost::Message as _;
     let bytes = std::fs::read(path).unwrap();
     let mut worst = 0u64;
@@ -39,7 +41,7 @@ fn longest_state_gap_ms(path: &std::path::Path) -> f64 {
         if m.channel.topic == "/handover/cycle" {
             let c = bridge::capture::pb::HandoverCycle::decode(&m.data[..]).unwrap();
             worst = worst.max(c.interval_ns);
-            if c.supervisor != "running" {
+            if c.supervisor != "running" && !whole_run {
                 break;
             }
         }
@@ -67,9 +69,18 @@ fn run(name: &str, opts: HandoverDemoOptions) -> HandoverDemoReport {
     for attempt in 1..=3 {
         let report = once();
         if !report.stop_reason.contains("stale_input") {
-            return report;
+            // Outcomes missed in a run the host paused for ≥ 50 ms (the MTw estimate and the
+            // world lose that time too): once more, at most three attempts, loudly.
+            let gap = longest_state_gap_ms(&report.capture, true);
+            if report.passed() || opts.fault.is_some() || gap < 50.0 || attempt == 3 {
+                return report;
+            }
+            println!(
+                "HOST STALL: outcomes missed in a run paused {gap:.1} ms by the host; running once more"
+            );
+            continue;
         }
-        let gap = longest_state_gap_ms(&report.capture);
+        let gap = longest_state_gap_ms(&report.capture, false);
         assert!(
             gap >= 8.0 && attempt < 3,
             "stopped on a stale input (attempt {attempt}, longest state gap {gap:.1} ms)"

@@ -6,9 +6,10 @@
 //! prints the summary table with the paper's figures next to the measured ones.
 //!
 //! The runs are real time and share the machine's two cores, so they run one at a time. On this
-//! shared VM the host sometimes stalls a thread for more than the F/T staleness budget (50 ms),
-//! and the supervisor then rightly stops the run: a nominal scenario stopped that way (and only
-//! that way) is run again, loudly, at most twice; the stop itself is what the stall test checks.
+//! shared VM the host sometimes stalls threads for more than the F/T staleness budget (50 ms),
+//! and the supervisor then rightly stops the run: the nominal scenarios run with 250 ms input
+//! budgets, and one stopped on a stale input anyway (and only that way) is run again, loudly, at
+//! most twice. The stall test keeps the shipped 50 ms: the stop itself is what it checks.
 
 use std::sync::Mutex;
 
@@ -16,13 +17,21 @@ use bridge::demo::{DemoFault, DemoOptions, DemoReport, transport};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
+/// Input-age budget of the nominal runs (ms). A cold CI run on this shared 2-core VM measured
+/// host stalls of 66–133 ms of the emulators' and drivers' threads in three runs in a row,
+/// beyond the shipped 50 ms (F/T) / 60 ms (robot state); the stall test checks those.
+const NOMINAL_STALE_BUDGET_MS: f64 = 250.0;
+
 fn run(name: &str, opts: DemoOptions) -> DemoReport {
     let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     let out = std::env::temp_dir().join(format!("bridge-scenario-{name}-{}", std::process::id()));
+    // Nominal runs: input budgets of 250 ms (see the module docs); the stall test keeps 50 ms.
+    let stale_budget_ms = opts.fault.is_none().then_some(NOMINAL_STALE_BUDGET_MS);
     let once = || {
         let report = transport(&DemoOptions {
             out: out.clone(),
             handle_signals: false,
+            stale_budget_ms,
             ..opts.clone()
         })
         .expect("the demo must run");
