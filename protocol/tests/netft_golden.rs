@@ -9,6 +9,7 @@ use protocol::netft::rdt::{
     self, RdtCommand, RdtDestination, RdtRecord, RdtRequest, SampleCount, StatusFault,
     StatusSeverity, StatusWord,
 };
+use protocol::netft::scaling;
 use protocol::netft::tcp::{
     CalInfoReply, ExpectedReply, ReadFtReply, ReplyFramer, SysCommands, TcpReply, TcpRequest,
 };
@@ -559,6 +560,28 @@ fn can_short_data() {
     assert_eq!(asm.push(&m1), None);
     assert_eq!(asm.push(&CanMessage::Request(CanRequest::ShortData)), None);
     assert_eq!(asm.push(&m2), None);
+
+    // 16-bit counts scale like READFT's (inferred): value = counts × scale factor / cpf.
+    let cal = Calibration::new(1e6, 1e6, ForceUnit::N, TorqueUnit::NM).unwrap();
+    let sf = [12_500, 12_500, 12_500, 1_000, 1_000, 1_000];
+    let w = cal.counts16_wrench(&sample.counts, &sf);
+    assert_eq!(w.force_n, [1.25, 3.75, -62.5]);
+    assert_eq!(w.torque_nm, [-0.2, -0.4, 0.006]);
+    // The device's direction: 32-bit counts / scale factor, rounded, saturated.
+    assert_eq!(
+        scaling::counts16(
+            &[1_250_000, 3_756_249, -62_500_000, -200_000, -400_000, 6_000],
+            &sf
+        ),
+        sample.counts
+    );
+    assert_eq!(
+        scaling::counts16(
+            &[i32::MAX, i32::MIN, 0, 1, -1, 499],
+            &[1, 1, 0, 1, 1, 1_000]
+        ),
+        [i16::MAX, i16::MIN, 0, 1, -1, 0]
+    );
 }
 
 #[test]

@@ -156,6 +156,21 @@ fn can_message() -> impl Strategy<Value = CanMessage> {
 }
 
 proptest! {
+    /// 16-bit counts survive the device's 32-bit → 16-bit step and back (any scale factor).
+    #[test]
+    fn counts16_inverts_scaling(c in any::<[i16; 6]>(), sf in any::<[u16; 6]>(), jitter in any::<[i8; 6]>()) {
+        let sf = sf.map(|s| s.max(1));
+        // Off by less than half a scale factor: rounds back to the same count.
+        let wide: [i32; 6] = std::array::from_fn(|i| {
+            let half = (i32::from(sf[i]) - 1) / 2;
+            i32::from(c[i]) * i32::from(sf[i]) + i32::from(jitter[i]) % (half + 1)
+        });
+        prop_assert_eq!(protocol::netft::scaling::counts16(&wide, &sf), c);
+        let cal = Calibration::new(1e6, 1e6, protocol::netft::ForceUnit::N, protocol::netft::TorqueUnit::NM).unwrap();
+        let w = cal.counts16_wrench(&c, &sf);
+        prop_assert!(w.force_n.iter().chain(&w.torque_nm).all(|v| v.is_finite()));
+    }
+
     #[test]
     fn rdt_request_round_trip(req in request()) {
         let (buf, len) = req.to_bytes();

@@ -128,12 +128,27 @@ impl Calibration {
 
     /// A READFT reply to SI: value = counts16 × scale factor / counts-per-unit.
     pub fn readft_wrench(&self, reply: &ReadFtReply, scale_factors: &[u16; 6]) -> Wrench {
+        self.counts16_wrench(&reply.counts, scale_factors)
+    }
+
+    /// 16-bit counts (Fx..Tz; READFT, or CAN short data — the same scaling is assumed there,
+    /// **inferred**) to SI: value = counts16 × scale factor / counts-per-unit.
+    pub fn counts16_wrench(&self, counts: &[i16; 6], scale_factors: &[u16; 6]) -> Wrench {
         let mut v = [0.0f64; 6];
         for (i, o) in v.iter_mut().enumerate() {
-            *o = f64::from(reply.counts[i]) * f64::from(scale_factors[i]);
+            *o = f64::from(counts[i]) * f64::from(scale_factors[i]);
         }
         self.scale(v)
     }
+}
+
+/// The device's 16-bit counts from its 32-bit counts: counts / scale factor, rounded and
+/// saturated to i16 (a zero scale factor reads as 1). The emulators' direction.
+pub fn counts16(counts: &[i32; 6], scale_factors: &[u16; 6]) -> [i16; 6] {
+    std::array::from_fn(|i| {
+        let q = f64::from(counts[i]) / f64::from(scale_factors[i].max(1));
+        q.round().clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
+    })
 }
 /// Host-side (software) bias: counts recorded at a tare moment and subtracted afterwards.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
