@@ -217,16 +217,20 @@ pub struct MtwConfig {
 pub enum NetFtTransport {
     /// RDT over UDP (calibration over TCP).
     Udp,
+    /// Polled short data over CAN (Net F/T manual §15) through SocketCAN; see [`NetFtCanConfig`].
+    Can,
 }
 
 /// `[sensors.netft]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NetFtConfig {
-    /// Transport (only `udp` so far).
+    /// Transport: `udp` (RDT) or `can` (needs `[sensors.netft.can]`).
     pub transport: NetFtTransport,
-    /// The sensor's IP address (factory default 192.168.1.1).
-    pub address: IpAddr,
+    /// The sensor's IP address (factory default 192.168.1.1). Required for `udp`; with `can`,
+    /// optional: when set and `[sensors.netft.can]` gives no calibration, READCALINFO is read
+    /// from it over TCP.
+    pub address: Option<IpAddr>,
     /// RDT port (49152).
     #[serde(default = "rdt_port")]
     pub rdt_port: u16,
@@ -238,9 +242,58 @@ pub struct NetFtConfig {
     pub http_port: u16,
     /// RDT rate to set through the web interface before streaming (1..=7000 Hz); omitted: leave.
     pub rate_hz: Option<u32>,
-    /// Zero the reading (software bias) once at start, before the loop runs.
+    /// Zero the reading once at start, before the loop runs (UDP: software bias; CAN: the
+    /// device's bias command).
     #[serde(default = "yes")]
     pub bias_on_start: bool,
+    /// `[sensors.netft.can]`: the CAN side, with `transport = "can"`.
+    pub can: Option<NetFtCanConfig>,
+}
+
+/// `[sensors.netft.can]`: the Net F/T on a SocketCAN interface. "CAN Bus" must be selected on
+/// the sensor's Communications page; base id and bit rate come from its DIP switches (the
+/// interface's bit rate is set with `ip link`, see docs/operations.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetFtCanConfig {
+    /// SocketCAN interface (`can0`, or `vcan0` for the emulator).
+    pub interface: String,
+    /// The sensor's base identifier (DIP switches; 11-bit, `base + 6` ≤ 0x7FF).
+    pub base_id: u32,
+    /// Short-data requests per second (one at a time: a new request aborts a reply in flight).
+    #[serde(default = "default_can_poll_hz")]
+    pub poll_hz: u32,
+    /// Time to wait for both reply frames before the request counts as lost (ms).
+    #[serde(default = "default_can_reply_timeout_ms")]
+    pub reply_timeout_ms: f64,
+    /// Counts per force unit of the 32-bit data (READCALINFO `countsPerForce`, the web page's
+    /// cfgcpf); omitted: READCALINFO over TCP from `address`.
+    pub counts_per_force: Option<u32>,
+    /// Counts per torque unit (`countsPerTorque`, cfgcpt).
+    pub counts_per_torque: Option<u32>,
+    /// READCALINFO's `scaleFactors` (Fx..Tz): a short-data count is value × counts-per-unit /
+    /// scale factor (as READFT's; **inferred** for CAN).
+    pub scale_factors: Option<[u16; 6]>,
+    /// Force unit of the calibration (default `N`).
+    #[serde(default = "newton")]
+    pub force_unit: protocol::netft::ForceUnit,
+    /// Torque unit of the calibration (default `NM`).
+    #[serde(default = "newton_metre")]
+    pub torque_unit: protocol::netft::TorqueUnit,
+}
+
+impl NetFtCanConfig {
+    /// The calibration and scale factors given in the file, when all three are.
+    pub fn calibration(&self) -> Option<(protocol::netft::Calibration, [u16; 6])> {
+        let cal = protocol::netft::Calibration::new(
+            f64::from(self.counts_per_force?),
+            f64::from(self.counts_per_torque?),
+            self.force_unit,
+            self.torque_unit,
+        )
+        .ok()?;
+        Some((cal, self.scale_factors?))
+    }
 }
 
 /// Which controller runs.
@@ -444,6 +497,18 @@ fn default_join_timeout() -> f64 {
 fn default_calibration_samples() -> u32 {
     100
 }
+fn default_can_poll_hz() -> u32 {
+    1000
+}
+fn default_can_reply_timeout_ms() -> f64 {
+    5.0
+}
+fn newton() -> protocol::netft::ForceUnit {
+    protocol::netft::ForceUnit::N
+}
+fn newton_metre() -> protocol::netft::TorqueUnit {
+    protocol::netft::TorqueUnit::NM
+}
 fn rdt_port() -> u16 {
     protocol::netft::RDT_PORT
 }
@@ -600,14 +665,8 @@ pub fn validate(c: &Config) -> Result<(), Invalid> {
             "the transport controller needs the wrist force/torque sensor".into(),
         ));
     }
-    if let Some(n) = &c.sensors.netft
-        && let Some(r) = n.rate_hz
-        && !(1..=7000).contains(&r)
-    {
-        return Err(bad(
-            "sensors.netft.rate_hz",
-            format!("must be 1..=7000 Hz, got {r}"),
-        ));
+    if let Some(n) = &c.sensors.netft {
+        validate_netft(n)?;
     }
     positive("controller.transport.ts", p.ts)?;
     for (name, v) in [
@@ -635,6 +694,107 @@ pub fn validate(c: &Config) -> Result<(), Invalid> {
     }
 
     validate_common(c)
+}
+
+fn validate_netft(n: &NetFtConfig) -> Result<(), Invalid> {
+    if let Some(r) = n.rate_hz
+        && !(1..=7000).contains(&r)
+    {
+        return Err(bad(
+            "sensors.netft.rate_hz",
+            format!("must be 1..=7000 Hz, got {r}"),
+        ));
+    }
+    match n.transport {
+        NetFtTransport::Udp => {
+            if n.address.is_none() {
+                return Err(bad(
+                    "sensors.netft.address",
+                    "the sensor's IP address is required with transport = \"udp\"".into(),
+                ));
+            }
+            if n.can.is_some() {
+                return Err(bad(
+                    "sensors.netft.can",
+                    "only used with transport = \"can\"".into(),
+                ));
+            }
+        }
+        NetFtTransport::Can => {
+            let Some(can) = &n.can else {
+                return Err(bad(
+                    "sensors.netft.can",
+                    "transport = \"can\" needs [sensors.netft.can] (interface, base_id)".into(),
+                ));
+            };
+            if can.interface.is_empty() || can.interface.len() >= 16 {
+                return Err(bad(
+                    "sensors.netft.can.interface",
+                    format!(
+                        "must be an interface name of 1–15 characters, got {:?}",
+                        can.interface
+                    ),
+                ));
+            }
+            if can.base_id + 6 > 0x7FF {
+                return Err(bad(
+                    "sensors.netft.can.base_id",
+                    format!(
+                        "base_id + 6 must be an 11-bit id (≤ 0x7FF), got {:#x}",
+                        can.base_id
+                    ),
+                ));
+            }
+            if !(1..=4000).contains(&can.poll_hz) {
+                return Err(bad(
+                    "sensors.netft.can.poll_hz",
+                    format!(
+                        "must be 1..=4000 Hz (3 frames per sample at ≤ 1 Mbit/s), got {}",
+                        can.poll_hz
+                    ),
+                ));
+            }
+            if !(can.reply_timeout_ms.is_finite()
+                && can.reply_timeout_ms > 0.0
+                && can.reply_timeout_ms <= 1000.0)
+            {
+                return Err(bad(
+                    "sensors.netft.can.reply_timeout_ms",
+                    format!("must be in (0, 1000] ms, got {}", can.reply_timeout_ms),
+                ));
+            }
+            let given = [
+                can.counts_per_force.is_some(),
+                can.counts_per_torque.is_some(),
+                can.scale_factors.is_some(),
+            ];
+            if given.contains(&true) && given.contains(&false) {
+                return Err(bad(
+                    "sensors.netft.can",
+                    "give counts_per_force, counts_per_torque and scale_factors together, or none (then READCALINFO is read from address)".into(),
+                ));
+            }
+            if given == [true; 3] && can.calibration().is_none() {
+                return Err(bad(
+                    "sensors.netft.can.counts_per_force",
+                    "counts per unit must be positive".into(),
+                ));
+            }
+            if can.scale_factors.is_some_and(|sf| sf.contains(&0)) {
+                return Err(bad(
+                    "sensors.netft.can.scale_factors",
+                    "every scale factor must be positive".into(),
+                ));
+            }
+            if given == [false; 3] && n.address.is_none() {
+                return Err(bad(
+                    "sensors.netft.can",
+                    "no calibration: give counts_per_force, counts_per_torque and scale_factors, or the sensor's address to read READCALINFO from".into(),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn finite_positive_joints(field: &str, v: &[f64; 7]) -> Result<(), Invalid> {
@@ -924,6 +1084,7 @@ impl fmt::Display for NetFtTransport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
             Self::Udp => "udp",
+            Self::Can => "can",
         })
     }
 }

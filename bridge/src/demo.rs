@@ -69,6 +69,9 @@ pub struct DemoOptions {
     /// Input-age budgets instead of the configuration's (ms; F/T and robot state alike): for a
     /// shared machine whose host stalls threads beyond the shipped 50/60 ms (see the tests).
     pub stale_budget_ms: Option<f64>,
+    /// Read the Net F/T over CAN on this SocketCAN interface (e.g. `vcan0`) instead of UDP:
+    /// the emulator answers there from the world ([`use_netft_can`]).
+    pub netft_can: Option<String>,
 }
 
 impl Default for DemoOptions {
@@ -84,6 +87,7 @@ impl Default for DemoOptions {
             seed: 7,
             plot: None,
             stale_budget_ms: None,
+            netft_can: None,
         }
     }
 }
@@ -95,8 +99,97 @@ pub struct TransportEmulators {
     pub world: SharedTransportWorld,
     /// The Sawyer emulator (physics: the world).
     pub sawyer: SawyerEmulator,
-    /// The Net F/T emulator (force source: the world); `None` after a stall was injected.
+    /// The Net F/T emulator on UDP/TCP/HTTP (force source: the world): with `transport =
+    /// "udp"`, or with `"can"` when the calibration is to be read from `address`. `None` after
+    /// a stall was injected.
     pub netft: Option<NetFtEmulator>,
+    /// The Net F/T's CAN side (`transport = "can"`); `None` after a stall was injected.
+    pub netft_can: Option<CanEmulator>,
+}
+
+impl TransportEmulators {
+    /// The F/T sensor goes silent on every transport it serves (a stall); false when it
+    /// already was.
+    pub fn silence_netft(&mut self) -> bool {
+        let mut silenced = false;
+        if let Some(mut n) = self.netft.take() {
+            n.shutdown();
+            silenced = true;
+        }
+        if let Some(c) = self.netft_can.take() {
+            c.task.abort();
+            silenced = true;
+        }
+        silenced
+    }
+}
+
+/// The Net F/T's CAN interface emulated on a SocketCAN interface, answering from the world.
+#[derive(Debug)]
+pub struct CanEmulator {
+    /// The interface (e.g. `vcan0`).
+    pub interface: String,
+    /// The base identifier it answers on.
+    pub base_id: u32,
+    /// Frames sent and requests received.
+    pub stats: Arc<drivers::netft_can::CanStats>,
+    task: tokio::task::JoinHandle<std::result::Result<(), drivers::netft_can::NetftCanError>>,
+}
+
+impl Drop for CanEmulator {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+/// The world's wrench as the device's 32-bit counts (its calibration), for the CAN emulator.
+struct WorldCounts {
+    world: SharedTransportWorld,
+    calibration: protocol::netft::Calibration,
+}
+
+impl drivers::netft_can::CanWrenchSource for WorldCounts {
+    fn counts(&mut self) -> [i32; 6] {
+        use drivers::netft::ForceSource as _;
+        let w = self.world.wrench(0.0);
+        self.calibration.to_counts(&protocol::netft::Wrench {
+            force_n: [w[0], w[1], w[2]],
+            torque_nm: [w[3], w[4], w[5]],
+        })
+    }
+}
+
+/// The calibration the emulators use when the configuration gives none: the UDP emulator's
+/// (N and N·m at 10⁶ counts per unit, 16-bit scale factors 4000: 1/250 N and 1/250 N·m per
+/// short-data count, ±131 N full scale).
+pub fn emulator_calibration() -> (protocol::netft::Calibration, [u16; 6]) {
+    let e = NetFtEmulatorConfig::default();
+    let cal = protocol::netft::Calibration::new(1e6, 1e6, e.force_unit, e.torque_unit)
+        .expect("a positive calibration");
+    (cal, e.scale_factors)
+}
+
+/// Switches `cfg`'s Net F/T to CAN on `interface` (base id 0x020, 500 Hz polling, the
+/// emulator's calibration in the file): `bridge demo transport --netft-can IFACE`.
+pub fn use_netft_can(cfg: &mut Config, interface: &str) -> Result<()> {
+    let Some(n) = &mut cfg.sensors.netft else {
+        bail!("the configuration has no [sensors.netft]");
+    };
+    let (cal, scale_factors) = emulator_calibration();
+    n.transport = crate::config::NetFtTransport::Can;
+    n.address = None;
+    n.can = Some(crate::config::NetFtCanConfig {
+        interface: interface.to_owned(),
+        base_id: 0x020,
+        poll_hz: 500,
+        reply_timeout_ms: 5.0,
+        counts_per_force: Some(cal.counts_per_force as u32),
+        counts_per_torque: Some(cal.counts_per_torque as u32),
+        scale_factors: Some(scale_factors),
+        force_unit: cal.force_unit,
+        torque_unit: cal.torque_unit,
+    });
+    crate::config::validate(cfg).map_err(|(field, why)| anyhow::anyhow!("{field}: {why}"))
 }
 
 /// The world a transport configuration runs against
@@ -157,13 +250,55 @@ pub async fn start_transport_emulators(
     )
     .await
     .with_context(|| format!("starting the Sawyer emulator on {bind}"))?;
+    let can_calibration = n.can.as_ref().and_then(|c| c.calibration());
+    let netft_can = match (&n.transport, &n.can) {
+        (crate::config::NetFtTransport::Can, Some(c)) => {
+            let (calibration, scale_factors) = can_calibration.unwrap_or_else(emulator_calibration);
+            let emulator = drivers::netft_can::NetftCanEmulator::open(&c.interface, c.base_id)
+                .with_context(|| {
+                    format!(
+                        "opening {} for the Net F/T CAN emulator (vcan: `ip link add dev {} type vcan; ip link set {} up`)",
+                        c.interface, c.interface, c.interface
+                    )
+                })?
+                .with_scale_factors(scale_factors);
+            let stats = emulator.stats();
+            let source: Arc<tokio::sync::Mutex<dyn drivers::netft_can::CanWrenchSource>> =
+                Arc::new(tokio::sync::Mutex::new(WorldCounts {
+                    world: world.clone(),
+                    calibration,
+                }));
+            Some(CanEmulator {
+                interface: c.interface.clone(),
+                base_id: c.base_id,
+                stats,
+                task: tokio::spawn(emulator.serve(source)),
+            })
+        }
+        _ => None,
+    };
+    // The UDP side: the RDT transport, or the TCP READCALINFO a CAN set-up reads its
+    // calibration from.
+    let udp_address = match n.transport {
+        crate::config::NetFtTransport::Udp => n.address,
+        crate::config::NetFtTransport::Can if can_calibration.is_none() => n.address,
+        crate::config::NetFtTransport::Can => None,
+    };
+    let Some(udp_address) = udp_address else {
+        return Ok(TransportEmulators {
+            world,
+            sawyer,
+            netft: None,
+            netft_can,
+        });
+    };
     let port = |p: u16| if ephemeral { 0 } else { p };
     let netft = NetFtEmulator::start(
         NetFtEmulatorConfig {
             bind_ip: if ephemeral {
                 std::net::Ipv4Addr::LOCALHOST.into()
             } else {
-                n.address
+                udp_address
             },
             rdt_port: port(n.rdt_port),
             tcp_port: port(n.tcp_port),
@@ -180,6 +315,7 @@ pub async fn start_transport_emulators(
         world,
         sawyer,
         netft: Some(netft),
+        netft_can,
     })
 }
 
@@ -659,6 +795,9 @@ fn load_config(opts: &DemoOptions) -> Result<LoadedConfig> {
 /// that missed an outcome returns a report with [`DemoReport::passed`] false.
 pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
     let mut loaded = load_config(opts)?;
+    if let Some(iface) = &opts.netft_can {
+        use_netft_can(&mut loaded.config, iface)?;
+    }
     let params = *loaded.config.transport();
     let world_cfg = transport_world_config(&params, opts.seconds, opts.seed)?;
     let trace_period = world_cfg.trace_period;
@@ -685,7 +824,7 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
         loaded.config.safety.robot_state_max_age_cycles = b / period_ms;
     }
     if let (Some(n), Some(e)) = (&mut loaded.config.sensors.netft, &emu.netft) {
-        n.address = e.rdt_addr().ip();
+        n.address = Some(e.rdt_addr().ip());
         n.rdt_port = e.rdt_addr().port();
         n.tcp_port = e.tcp_addr().port();
         n.http_port = e.http_addr().port();
@@ -695,9 +834,11 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
             "demo: experiment {}, operator path {path_s:.0} s; Sawyer emulator {}, Net F/T emulator {}",
             opts.experiment,
             emu.sawyer.addr(),
-            emu.netft
-                .as_ref()
-                .map_or_else(String::new, |e| e.rdt_addr().to_string()),
+            match (&emu.netft, &emu.netft_can) {
+                (_, Some(c)) => format!("CAN {} base {:#x}", c.interface, c.base_id),
+                (Some(e), None) => format!("RDT udp {}", e.rdt_addr()),
+                (None, None) => String::new(),
+            },
         );
     }
 
@@ -707,7 +848,13 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
         stop: Arc::clone(&stop),
         handle_signals: opts.handle_signals,
         capture_path: Some(capture.clone()),
-        command_line: format!("bridge demo transport --experiment {}", opts.experiment),
+        command_line: format!(
+            "bridge demo transport --experiment {}{}",
+            opts.experiment,
+            opts.netft_can
+                .as_ref()
+                .map_or_else(String::new, |i| format!(" --netft-can {i}"))
+        ),
     };
     let runner = std::thread::Builder::new()
         .name("demo-run".into())
@@ -730,9 +877,8 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
         };
         if let (Some(DemoFault::NetftStall(after)), None) = (opts.fault, stall_at)
             && since_grip.is_some_and(|t| t >= after)
-            && let Some(mut n) = emu.netft.take()
+            && emu.silence_netft()
         {
-            n.shutdown();
             stall_at = Some(crate::rt::monotonic_ns());
             if opts.progress {
                 eprintln!("demo: the Net F/T emulator goes silent now");

@@ -68,13 +68,23 @@ pub fn run_all(args: &AllArgs) -> anyhow::Result<()> {
     let rt = tokio::runtime::Runtime::new()?;
     rt.block_on(async {
         let emu = crate::demo::start_transport_emulators(&loaded.config, world, false).await?;
+        let mut netft = Vec::new();
+        if let Some(n) = &emu.netft {
+            netft.push(format!(
+                "RDT udp {}, TCP {}, HTTP {}",
+                n.rdt_addr(),
+                n.tcp_addr(),
+                n.http_addr()
+            ));
+        }
+        if let Some(c) = &emu.netft_can {
+            netft.push(format!("CAN {} base {:#x}", c.interface, c.base_id));
+        }
         eprintln!(
-            "emulate all ({}): Sawyer udp {}, Net F/T RDT udp {}, TCP {}, HTTP {}; the hand grips 1 s after the first velocity command (Ctrl-C to stop)",
+            "emulate all ({}): Sawyer udp {}, Net F/T {}; the hand grips 1 s after the first velocity command (Ctrl-C to stop)",
             loaded.path,
             emu.sawyer.addr(),
-            emu.netft.as_ref().map_or_else(String::new, |n| n.rdt_addr().to_string()),
-            emu.netft.as_ref().map_or_else(String::new, |n| n.tcp_addr().to_string()),
-            emu.netft.as_ref().map_or_else(String::new, |n| n.http_addr().to_string()),
+            netft.join(" + "),
         );
         match args.duration {
             Some(s) if s.is_finite() && s >= 0.0 => {
@@ -92,6 +102,14 @@ pub fn run_all(args: &AllArgs) -> anyhow::Result<()> {
             serde_json::json!({
                 "sawyer": emu.sawyer.stats(),
                 "netft": emu.netft.as_ref().map(|n| n.stats()),
+                "netft_can": emu.netft_can.as_ref().map(|c| {
+                    use std::sync::atomic::Ordering::Relaxed;
+                    serde_json::json!({
+                        "requests": c.stats.received.load(Relaxed),
+                        "frames_sent": c.stats.sent.load(Relaxed),
+                        "malformed": c.stats.malformed.load(Relaxed),
+                    })
+                }),
                 "world_phase": format!("{phase:?}"),
             })
         );

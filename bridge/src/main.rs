@@ -143,6 +143,14 @@ enum DemoScenario {
         /// Seed of the operator's tremor and the sensor noise.
         #[arg(long, default_value_t = 7)]
         seed: u64,
+        /// Read the Net F/T over CAN on this SocketCAN interface (e.g. vcan0) instead of UDP;
+        /// the emulator answers on the same interface (needs SocketCAN: see docs/operations.md).
+        #[arg(long, value_name = "IFACE")]
+        netft_can: Option<String>,
+        /// Input-age budget in ms for the F/T and the robot state instead of the
+        /// configuration's 50/60 ms (a shared VM that stalls threads needs more).
+        #[arg(long)]
+        input_budget_ms: Option<f64>,
         /// Print the report as JSON after the table.
         #[arg(long)]
         json: bool,
@@ -292,6 +300,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     out,
                     config,
                     seed,
+                    netft_can,
+                    input_budget_ms,
                     json,
                 },
         } => {
@@ -301,6 +311,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 seconds,
                 out,
                 seed,
+                netft_can,
+                stale_budget_ms: input_budget_ms,
                 plot: Some(plot_into_figures),
                 ..bridge::demo::DemoOptions::default()
             })?;

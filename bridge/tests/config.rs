@@ -121,6 +121,77 @@ fn bad_address_missing_sensor_and_franka_are_explained() {
     assert!(e.reason.contains("not supported"), "{e}");
 }
 
+const CAN: &str = r#"
+[robot.sawyer]
+address = "127.0.0.1:45000"
+
+[sensors.netft]
+transport = "can"
+
+[sensors.netft.can]
+interface = "can0"
+base_id = 0x020
+counts_per_force = 1000000
+counts_per_torque = 1000000
+scale_factors = [4000, 4000, 4000, 4000, 4000, 4000]
+
+[controller.transport]
+"#;
+
+#[test]
+fn netft_over_can_loads_and_its_mistakes_are_named() {
+    let c = config::parse("can.toml", CAN).unwrap();
+    let n = c.sensors.netft.as_ref().unwrap();
+    assert_eq!(n.transport, config::NetFtTransport::Can);
+    assert_eq!(n.address, None);
+    let can = n.can.as_ref().unwrap();
+    assert_eq!((can.interface.as_str(), can.base_id), ("can0", 0x20));
+    assert_eq!((can.poll_hz, can.reply_timeout_ms), (1000, 5.0));
+    let (cal, sf) = can.calibration().unwrap();
+    assert_eq!(cal.counts_per_force, 1e6);
+    assert_eq!(sf, [4000; 6]);
+    // Counts per unit from READCALINFO instead: the address is then required.
+    let from_tcp = CAN
+        .replace("counts_per_force = 1000000
+", "")
+        .replace("counts_per_torque = 1000000
+", "")
+        .replace("scale_factors = [4000, 4000, 4000, 4000, 4000, 4000]
+", "");
+    let e = err(&from_tcp);
+    assert_eq!(e.field, "sensors.netft.can");
+    assert!(e.reason.contains("READCALINFO"), "{e}");
+    let with_address = from_tcp.replace(
+        "transport = \"can\"\n",
+        "transport = \"can\"\naddress = \"192.168.1.1\"\n",
+    );
+    let c = config::parse("can.toml", &with_address).unwrap();
+    assert!(c.sensors.netft.unwrap().can.unwrap().calibration().is_none());
+
+    let e = err(&CAN.replace("counts_per_torque = 1000000\n", ""));
+    assert!(e.reason.contains("together"), "{e}");
+    let e = err(&CAN.replace("base_id = 0x020", "base_id = 0x7FA"));
+    assert_eq!(e.field, "sensors.netft.can.base_id");
+    let e = err(&CAN.replace("interface = \"can0\"", "interface = \"\""));
+    assert_eq!(e.field, "sensors.netft.can.interface");
+    let e = err(&CAN.replace("base_id = 0x020", "base_id = 0x020\npoll_hz = 9000"));
+    assert_eq!(e.field, "sensors.netft.can.poll_hz");
+    let e = err(&CAN.replace("[4000, 4000, 4000", "[0, 4000, 4000"));
+    assert_eq!(e.field, "sensors.netft.can.scale_factors");
+    let e = err(&CAN.replace(
+        "[sensors.netft.can]\ninterface = \"can0\"\nbase_id = 0x020\ncounts_per_force = 1000000\ncounts_per_torque = 1000000\nscale_factors = [4000, 4000, 4000, 4000, 4000, 4000]\n",
+        "",
+    ));
+    assert_eq!(e.field, "sensors.netft.can");
+    // UDP needs its address, and has no CAN table.
+    let e = err(&GOOD.replace("address = \"127.0.0.1\"\n", ""));
+    assert_eq!(e.field, "sensors.netft.address");
+    let e = err(&format!(
+        "{GOOD}\n[sensors.netft.can]\ninterface = \"can0\"\nbase_id = 32\n"
+    ));
+    assert_eq!(e.field, "sensors.netft.can");
+}
+
 #[test]
 fn missing_file_names_the_file() {
     let e = config::load(std::path::Path::new("/nonexistent/x.toml")).unwrap_err();

@@ -8,12 +8,14 @@
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use protocol::netft::can::{CanAssembler, CanFrame, CanMessage, CanRequest, CanSample, ShortData};
 use socketcan::tokio::CanSocket;
 use socketcan::{EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
 use tokio::sync::Mutex;
+
+use crate::tap::{TapDirection, TapTransport, WireTap, tap_frame};
 
 /// Errors of the CAN driver and emulator.
 #[derive(Debug, thiserror::Error)]
@@ -72,6 +74,23 @@ fn from_socketcan(frame: &socketcan::CanFrame) -> Option<CanFrame> {
     CanFrame::new(id, frame.data()).ok()
 }
 
+/// A frame as Linux's 16-byte `struct can_frame`, the layout candump and Wireshark read: the id
+/// (bit 31 set for a 29-bit id) as u32 little-endian, the length, three zero bytes, eight data
+/// bytes. This is what the wire tap records.
+pub fn can_frame_bytes(frame: &CanFrame) -> [u8; 16] {
+    const CAN_EFF_FLAG: u32 = 0x8000_0000;
+    let id = if frame.id() <= 0x7FF {
+        frame.id()
+    } else {
+        frame.id() | CAN_EFF_FLAG
+    };
+    let mut b = [0u8; 16];
+    b[0..4].copy_from_slice(&id.to_le_bytes());
+    b[4] = frame.data().len() as u8;
+    b[8..8 + frame.data().len()].copy_from_slice(frame.data());
+    b
+}
+
 /// Opens `iface` receiving only identifiers `base..=base + last_offset`.
 fn open(iface: &str, base: u32, last_offset: u32) -> Result<CanSocket, NetftCanError> {
     let io = |source| NetftCanError::Io {
@@ -101,8 +120,9 @@ fn in_range(base: u32, id: u32) -> bool {
 /// A force/torque sample read over CAN.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CanWrench {
-    /// Monotonic receive time.
-    pub received: Instant,
+    /// Receive time of the reply's last frame, monotonic ns ([`crate::netft::mono_ns`], the
+    /// clock of the UDP driver too).
+    pub mono_ns: u64,
     /// The raw sample (counts, status, sample number).
     pub sample: CanSample,
 }
@@ -115,18 +135,36 @@ pub struct NetftCanDriver {
     base: u32,
     timeout: Duration,
     stats: Arc<CanStats>,
+    tap: Option<WireTap>,
 }
 
 impl NetftCanDriver {
     /// Opens `iface` for the sensor whose DIP switches set base identifier `base`.
     pub fn open(iface: &str, base: u32, timeout: Duration) -> Result<Self, NetftCanError> {
+        Self::open_with_tap(iface, base, timeout, None)
+    }
+
+    /// [`Self::open`], recording every request sent and every frame received in the sensor's
+    /// id range on `tap` (as [`can_frame_bytes`]).
+    pub fn open_with_tap(
+        iface: &str,
+        base: u32,
+        timeout: Duration,
+        tap: Option<WireTap>,
+    ) -> Result<Self, NetftCanError> {
         Ok(Self {
             socket: open(iface, base, 6)?,
             iface: iface.to_owned(),
             base,
             timeout,
             stats: Arc::default(),
+            tap,
         })
+    }
+
+    /// The sensor's base identifier.
+    pub fn base(&self) -> u32 {
+        self.base
     }
 
     /// Counters.
@@ -135,9 +173,16 @@ impl NetftCanDriver {
     }
 
     async fn send(&self, request: CanRequest) -> Result<(), NetftCanError> {
-        let frame = CanMessage::Request(request).encode(self.base)?;
+        let ours = CanMessage::Request(request).encode(self.base)?;
         let frame =
-            to_socketcan(&frame).ok_or(protocol::netft::NetftError::CanIdOutOfRange(self.base))?;
+            to_socketcan(&ours).ok_or(protocol::netft::NetftError::CanIdOutOfRange(self.base))?;
+        tap_frame(
+            self.tap.as_ref(),
+            TapDirection::Tx,
+            TapTransport::Can,
+            None,
+            &can_frame_bytes(&ours),
+        );
         self.socket
             .write_frame(frame)
             .await
@@ -179,6 +224,13 @@ impl NetftCanDriver {
                 continue;
             }
             self.stats.received.fetch_add(1, Ordering::Relaxed);
+            tap_frame(
+                self.tap.as_ref(),
+                TapDirection::Rx,
+                TapTransport::Can,
+                None,
+                &can_frame_bytes(&frame),
+            );
             let message = match CanMessage::decode(self.base, &frame) {
                 Ok(m) => m,
                 Err(e) => {
@@ -189,7 +241,7 @@ impl NetftCanDriver {
             };
             if let Some(sample) = assembler.push(&message) {
                 return Ok(CanWrench {
-                    received: Instant::now(),
+                    mono_ns: crate::netft::mono_ns(),
                     sample,
                 });
             }
@@ -231,10 +283,12 @@ pub struct NetftCanEmulator {
     iface: String,
     base: u32,
     stats: Arc<CanStats>,
+    scale_factors: [u16; 6],
 }
 
 impl NetftCanEmulator {
-    /// Opens `iface` and answers for base identifier `base`.
+    /// Opens `iface` and answers for base identifier `base`; short data carries the 32-bit
+    /// counts unscaled (scale factors 1) until [`Self::with_scale_factors`].
     pub fn open(iface: &str, base: u32) -> Result<Self, NetftCanError> {
         let socket = open(iface, base, 0)?;
         Ok(Self {
@@ -242,7 +296,15 @@ impl NetftCanEmulator {
             iface: iface.to_owned(),
             base,
             stats: Arc::default(),
+            scale_factors: [1; 6],
         })
+    }
+
+    /// Short data becomes counts / scale factor, as READFT's 16-bit counts (the calibration's
+    /// `scale_factors`; applying them to CAN short data too is **inferred**).
+    pub fn with_scale_factors(mut self, scale_factors: [u16; 6]) -> Self {
+        self.scale_factors = scale_factors;
+        self
     }
 
     /// Counters.
@@ -288,7 +350,7 @@ impl NetftCanEmulator {
                 CanRequest::ShortData => {
                     sample = sample.wrapping_add(1);
                     let short = ShortData {
-                        counts: counts.map(|c| c.clamp(i16::MIN.into(), i16::MAX.into()) as i16),
+                        counts: protocol::netft::scaling::counts16(&counts, &self.scale_factors),
                         status: 0,
                         sample: sample as u16,
                     };
@@ -342,4 +404,31 @@ fn long_replies(c: [i32; 6], status: u32, sample: u32) -> Vec<CanMessage> {
             second: sample as i32,
         }),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tapped_frames_use_the_linux_can_frame_layout() {
+        let short = CanFrame::new(0x105, &[0x64, 0, 0x38, 0xff, 0x2c, 1, 0x70, 0xfe]).unwrap();
+        assert_eq!(
+            can_frame_bytes(&short),
+            [
+                0x05, 0x01, 0, 0, 8, 0, 0, 0, 0x64, 0, 0x38, 0xff, 0x2c, 1, 0x70, 0xfe
+            ]
+        );
+        let extended = CanFrame::new(0x1234_5678, &[0x02]).unwrap();
+        assert_eq!(
+            can_frame_bytes(&extended),
+            [0x78, 0x56, 0x34, 0x92, 1, 0, 0, 0, 2, 0, 0, 0, 0, 0, 0, 0]
+        );
+    }
+
+    #[test]
+    fn only_the_seven_ids_of_the_sensor_are_in_range() {
+        assert!(in_range(0x100, 0x100) && in_range(0x100, 0x106));
+        assert!(!in_range(0x100, 0x0FF) && !in_range(0x100, 0x107));
+    }
 }

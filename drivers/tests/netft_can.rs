@@ -129,3 +129,36 @@ async fn python_can_peer_reads_our_emulator() {
     println!("{text}");
     assert!(out.status.success(), "python-can peer failed: {text}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn scale_factors_and_the_wire_tap() {
+    let base = 0x080;
+    let emulator = NetftCanEmulator::open(IFACE, base)
+        .unwrap()
+        .with_scale_factors([10, 20, 30, 4, 8, 12]);
+    tokio::spawn(emulator.serve(Arc::new(Mutex::new(|| TRUE_COUNTS))));
+    let (tap, mut reader) = drivers::tap::wire_tap("netft", 1 << 16);
+    let driver =
+        NetftCanDriver::open_with_tap(IFACE, base, Duration::from_secs(2), Some(tap)).unwrap();
+    let reply = driver.read_short().await.unwrap();
+    let CanSample::Short(s) = reply.sample else {
+        panic!("short")
+    };
+    assert_eq!(s.counts, [120, -120, 120, -120, 120, -120]);
+    assert!(reply.mono_ns > 0);
+    let frames: Vec<_> = std::iter::from_fn(|| reader.pop()).collect();
+    let ids: Vec<(drivers::tap::TapDirection, u32)> = frames
+        .iter()
+        .map(|f| {
+            assert_eq!(f.transport, drivers::tap::TapTransport::Can);
+            assert_eq!(f.bytes.len(), 16);
+            (
+                f.direction,
+                u32::from_le_bytes(f.bytes[0..4].try_into().unwrap()),
+            )
+        })
+        .collect();
+    use drivers::tap::TapDirection::{Rx, Tx};
+    assert_eq!(ids, [(Tx, base), (Rx, base + 5), (Rx, base + 6)]);
+    assert_eq!(&frames[0].bytes[4..9], &[1, 0, 0, 0, 0x02]);
+}

@@ -304,43 +304,14 @@ async fn connect(
     let Some(n) = &cfg.sensors.netft else {
         bail!("sensors.netft is required");
     };
-    let mut ncfg = NetFtDriverConfig::new(n.address);
-    ncfg.rdt_port = n.rdt_port;
-    ncfg.tcp_port = n.tcp_port;
-    ncfg.http_port = n.http_port;
-    ncfg.rdt_rate_hz = n.rate_hz;
-    let mut netft = NetFtDriver::connect_with_tap(ncfg, Some(taps.netft))
-        .await
-        .with_context(|| format!("connecting to the Net F/T at {}", n.address))?;
-    tokio::time::timeout(Duration::from_secs(2), netft.next_sample())
-        .await
-        .context("no F/T sample within 2 s")?
-        .context("reading the first F/T sample")?;
-    if n.bias_on_start {
-        netft.bias().context("biasing the F/T sensor")?;
-        let _ = tokio::time::timeout(Duration::from_millis(200), netft.next_sample()).await;
-    }
-    let mut netft_slot = netft_slot;
-    tokio::spawn(async move {
-        while let Ok(s) = netft.next_sample().await {
-            let w = s.wrench;
-            netft_slot.publish(
-                to_rt(s.mono_ns),
-                WrenchSample {
-                    wrench: [
-                        w.force_n[0],
-                        w.force_n[1],
-                        w.force_n[2],
-                        w.torque_nm[0],
-                        w.torque_nm[1],
-                        w.torque_nm[2],
-                    ],
-                    error_status: (s.severity() == StatusSeverity::Error).then_some(s.status.0),
-                },
-            );
+    match n.transport {
+        crate::config::NetFtTransport::Udp => {
+            connect_netft_udp(n, netft_slot, taps.netft, to_rt).await?
         }
-        tracing::warn!("Net F/T driver ended");
-    });
+        crate::config::NetFtTransport::Can => {
+            connect_netft_can(n, netft_slot, taps.netft, to_rt).await?
+        }
+    }
 
     let Some(s) = cfg.sawyer() else {
         bail!("robot.sawyer is required");
@@ -430,6 +401,169 @@ async fn connect(
         client,
         commands_sent,
     })
+}
+
+/// The Net F/T over RDT: connect, first sample, bias, then a task publishing every record.
+async fn connect_netft_udp(
+    n: &crate::config::NetFtConfig,
+    mut netft_slot: crate::rt::SlotWriter<WrenchSample>,
+    tap: drivers::tap::WireTap,
+    to_rt: impl Fn(u64) -> u64 + Send + 'static,
+) -> Result<()> {
+    let Some(address) = n.address else {
+        bail!("sensors.netft.address is required with transport = \"udp\"");
+    };
+    let mut ncfg = NetFtDriverConfig::new(address);
+    ncfg.rdt_port = n.rdt_port;
+    ncfg.tcp_port = n.tcp_port;
+    ncfg.http_port = n.http_port;
+    ncfg.rdt_rate_hz = n.rate_hz;
+    let mut netft = NetFtDriver::connect_with_tap(ncfg, Some(tap))
+        .await
+        .with_context(|| format!("connecting to the Net F/T at {address}"))?;
+    tokio::time::timeout(Duration::from_secs(2), netft.next_sample())
+        .await
+        .context("no F/T sample within 2 s")?
+        .context("reading the first F/T sample")?;
+    if n.bias_on_start {
+        netft.bias().context("biasing the F/T sensor")?;
+        let _ = tokio::time::timeout(Duration::from_millis(200), netft.next_sample()).await;
+    }
+    tokio::spawn(async move {
+        while let Ok(s) = netft.next_sample().await {
+            let w = s.wrench;
+            netft_slot.publish(
+                to_rt(s.mono_ns),
+                WrenchSample {
+                    wrench: [
+                        w.force_n[0],
+                        w.force_n[1],
+                        w.force_n[2],
+                        w.torque_nm[0],
+                        w.torque_nm[1],
+                        w.torque_nm[2],
+                    ],
+                    error_status: (s.severity() == StatusSeverity::Error).then_some(s.status.0),
+                },
+            );
+        }
+        tracing::warn!("Net F/T driver ended");
+    });
+    Ok(())
+}
+
+/// One short-data reply in SI, with the status word rebuilt from its upper half (inferred).
+fn can_wrench_sample(
+    short: &protocol::netft::can::ShortData,
+    cal: &protocol::netft::Calibration,
+    scale_factors: &[u16; 6],
+) -> WrenchSample {
+    let w = cal.counts16_wrench(&short.counts, scale_factors);
+    let status = protocol::netft::StatusWord::from_upper_half(short.status);
+    WrenchSample {
+        wrench: [
+            w.force_n[0],
+            w.force_n[1],
+            w.force_n[2],
+            w.torque_nm[0],
+            w.torque_nm[1],
+            w.torque_nm[2],
+        ],
+        error_status: (status.severity() == StatusSeverity::Error).then_some(status.0),
+    }
+}
+
+/// The Net F/T over CAN: open the interface, the calibration (from the file or READCALINFO),
+/// first sample, the device's bias, then a task polling short data at `poll_hz`. A lost reply
+/// publishes nothing: the RT thread's F/T age budget turns a silent bus into a safe stop.
+async fn connect_netft_can(
+    n: &crate::config::NetFtConfig,
+    mut netft_slot: crate::rt::SlotWriter<WrenchSample>,
+    tap: drivers::tap::WireTap,
+    to_rt: impl Fn(u64) -> u64 + Send + 'static,
+) -> Result<()> {
+    use drivers::netft_can::NetftCanDriver;
+    use protocol::netft::can::CanSample;
+    let Some(c) = &n.can else {
+        bail!("transport = \"can\" needs [sensors.netft.can]");
+    };
+    let (cal, scale_factors) = match (c.calibration(), n.address) {
+        (Some(cal), _) => cal,
+        (None, Some(ip)) => {
+            let addr = std::net::SocketAddr::new(ip, n.tcp_port);
+            let info = drivers::netft::driver::read_calinfo_tcp(addr, Duration::from_secs(2))
+                .await
+                .with_context(|| format!("reading the calibration (READCALINFO) from {addr}"))?;
+            let cal = protocol::netft::Calibration::from_calinfo(&info)
+                .context("the sensor's calibration")?;
+            (cal, info.scale_factors)
+        }
+        (None, None) => bail!("sensors.netft.can: no calibration and no address"),
+    };
+    let timeout = Duration::from_secs_f64(c.reply_timeout_ms / 1000.0);
+    let driver = NetftCanDriver::open_with_tap(&c.interface, c.base_id, timeout, Some(tap))
+        .with_context(|| {
+            format!(
+                "opening {} for the Net F/T (is the interface up? `ip link set {} up type can bitrate …`)",
+                c.interface, c.interface
+            )
+        })?;
+    let first = async {
+        loop {
+            match driver.read_short().await {
+                Ok(r) => break Ok(r),
+                Err(drivers::netft_can::NetftCanError::Timeout { .. }) => continue,
+                Err(e) => break Err(e),
+            }
+        }
+    };
+    tokio::time::timeout(Duration::from_secs(2), first)
+        .await
+        .with_context(|| {
+            format!(
+                "no F/T reply on {} (base id {:#x}) within 2 s",
+                c.interface, c.base_id
+            )
+        })?
+        .context("reading the first F/T sample over CAN")?;
+    if n.bias_on_start {
+        driver.bias().await.context("biasing the F/T sensor")?;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let period = Duration::from_secs_f64(1.0 / f64::from(c.poll_hz));
+    let stats = driver.stats();
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(period);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut last_warning: Option<tokio::time::Instant> = None;
+        loop {
+            tick.tick().await;
+            match driver.read_short().await {
+                Ok(r) => {
+                    if let CanSample::Short(short) = r.sample {
+                        netft_slot.publish(
+                            to_rt(r.mono_ns),
+                            can_wrench_sample(&short, &cal, &scale_factors),
+                        );
+                    }
+                }
+                Err(e) => {
+                    // Logged at most once a second; counted in the driver's stats.
+                    if last_warning.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
+                        last_warning = Some(tokio::time::Instant::now());
+                        tracing::warn!(
+                            timeouts = stats.timeouts.load(Ordering::Relaxed),
+                            "Net F/T over CAN: {e}"
+                        );
+                    }
+                    if matches!(e, drivers::netft_can::NetftCanError::Io { .. }) {
+                        tokio::time::sleep(Duration::from_millis(100)).await;
+                    }
+                }
+            }
+        }
+    });
+    Ok(())
 }
 
 /// Runs the experiment described by `loaded` until a stop: paper B's transport on a Sawyer
