@@ -21,6 +21,7 @@ cargo fmt --all -- --check
 echo "== cargo clippy (all targets, -D warnings)"
 cargo clippy --workspace --all-targets --quiet -- -D warnings
 cargo clippy -p drivers --features vcan-tests --tests --quiet -- -D warnings
+cargo clippy -p bridge --features vcan-tests --tests --quiet -- -D warnings
 
 if [ "${HRC_SKIP_INTEROP:-0}" != 1 ]; then
   echo "== third-party peers (PyPI venvs)"
@@ -39,10 +40,12 @@ echo "== cargo test (workspace)"
 cargo test --workspace --no-fail-fast 2>&1 | tee target/test-output.txt
 
 if [ "${HRC_SKIP_VM:-0}" != 1 ]; then
-  echo "== SocketCAN tests inside the VM (vcan0)"
+  echo "== SocketCAN tests inside the VM (vcan0): the CAN driver and emulator, and paper B's"
+  echo "   experiment 1 with the Net F/T on CAN (one VM boot per test binary)"
   bash scripts/setup-vm.sh
   HRC_CAN_PYTHON="$root/.venv-can/bin/python" \
-    cargo test -p drivers --features vcan-tests --test netft_can \
+    cargo test -p drivers -p bridge --features drivers/vcan-tests,bridge/vcan-tests \
+    --test netft_can --test scenario_transport_can \
     --config "target.x86_64-unknown-linux-gnu.runner=[\"$root/scripts/vcan-vm/run.sh\",\"--\"]" \
     2>&1 | tee target/test-output-vcan.txt
 else

@@ -72,6 +72,10 @@ pub struct DemoOptions {
     /// Read the Net F/T over CAN on this SocketCAN interface (e.g. `vcan0`) instead of UDP:
     /// the emulator answers there from the world ([`use_netft_can`]).
     pub netft_can: Option<String>,
+    /// How far past its band an angle may go (deg) instead of the paper's reported deviation
+    /// (0.2° / 0.5°, [`boundary_layer_deg`]): for a loop that does not run on an RT PC's timing
+    /// (the CAN scenario in the software-emulated VM; see its test).
+    pub boundary_layer_deg: Option<f64>,
 }
 
 impl Default for DemoOptions {
@@ -88,6 +92,7 @@ impl Default for DemoOptions {
             plot: None,
             stale_budget_ms: None,
             netft_can: None,
+            boundary_layer_deg: None,
         }
     }
 }
@@ -414,6 +419,8 @@ pub struct DemoReport {
     pub stop_reason: String,
     /// RT timing, as `bridge run` prints it.
     pub run_summary: String,
+    /// RT timing figures of the run (missed periods: the loop was held off for whole periods).
+    pub timing: crate::rt::LoopSummary,
     /// The capture.
     pub capture: PathBuf,
     /// Figures drawn from the capture.
@@ -544,7 +551,7 @@ fn best_lag(held: &[TruthSample], period: f64) -> f64 {
 /// reports this overshoot as the "maximum deviation": ≈ 0.2° in experiment 1 (whose roll/pitch
 /// constraints are active ≈ 10 % of the time, which they can only be at the boundary) and
 /// ≈ 0.5° in experiment 2. See docs/experiments.md.
-fn boundary_layer_deg(experiment: u8) -> f64 {
+pub fn boundary_layer_deg(experiment: u8) -> f64 {
     if experiment == 2 { 0.5 } else { 0.2 }
 }
 /// The tool must be at rest within this long after the hand lets go (s).
@@ -655,6 +662,7 @@ fn outcomes(
     experiment: u8,
     run: &RunReport,
     stalled: bool,
+    layer: f64,
 ) -> Vec<Outcome> {
     let mut o = Vec::new();
     let paper_dev = if experiment == 2 {
@@ -676,7 +684,6 @@ fn outcomes(
         ("pitch", &params.pitch, f.max_pitch_dev_deg),
         ("yaw", &params.yaw, f.max_yaw_dev_deg.unwrap_or(0.0)),
     ];
-    let layer = boundary_layer_deg(experiment);
     for (name, c, dev) in angles {
         if !c.enabled {
             continue;
@@ -968,7 +975,17 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
         figures.stall_detected_ms = run.stop_mono_ns.map(|s| s.saturating_sub(t0) as f64 / 1e6);
         figures.stall_at_rest_ms = at_rest_ms;
     }
-    let outcomes = outcomes(&params, &figures, opts.experiment, &run, stall_at.is_some());
+    let layer = opts
+        .boundary_layer_deg
+        .unwrap_or_else(|| boundary_layer_deg(opts.experiment));
+    let outcomes = outcomes(
+        &params,
+        &figures,
+        opts.experiment,
+        &run,
+        stall_at.is_some(),
+        layer,
+    );
     let plots = match opts.plot {
         Some(plot) => plot(&run.capture_path, &opts.out)?,
         None => Vec::new(),
@@ -981,6 +998,7 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
             .stop_reason
             .map_or_else(|| "none".to_owned(), |r| format!("{r} ({})", r.code())),
         run_summary: run.summary_text(),
+        timing: run.timing.clone(),
         capture: run.capture_path,
         plots,
     })

@@ -32,7 +32,11 @@ fn err(text: &str) -> ConfigError {
 
 #[test]
 fn shipped_configs_load_with_paper_b_defaults() {
-    for name in ["transport-sawyer-emulated.toml", "transport-sawyer.toml"] {
+    for name in [
+        "transport-sawyer-emulated.toml",
+        "transport-sawyer.toml",
+        "transport-sawyer-can.toml",
+    ] {
         let loaded = config::load(&shipped(name)).unwrap_or_else(|e| panic!("{e}"));
         let c = &loaded.config;
         assert!(matches!(c.robot, RobotConfig::Sawyer(_)));
@@ -152,12 +156,21 @@ fn netft_over_can_loads_and_its_mistakes_are_named() {
     assert_eq!(sf, [4000; 6]);
     // Counts per unit from READCALINFO instead: the address is then required.
     let from_tcp = CAN
-        .replace("counts_per_force = 1000000
-", "")
-        .replace("counts_per_torque = 1000000
-", "")
-        .replace("scale_factors = [4000, 4000, 4000, 4000, 4000, 4000]
-", "");
+        .replace(
+            "counts_per_force = 1000000
+",
+            "",
+        )
+        .replace(
+            "counts_per_torque = 1000000
+",
+            "",
+        )
+        .replace(
+            "scale_factors = [4000, 4000, 4000, 4000, 4000, 4000]
+",
+            "",
+        );
     let e = err(&from_tcp);
     assert_eq!(e.field, "sensors.netft.can");
     assert!(e.reason.contains("READCALINFO"), "{e}");
@@ -166,7 +179,15 @@ fn netft_over_can_loads_and_its_mistakes_are_named() {
         "transport = \"can\"\naddress = \"192.168.1.1\"\n",
     );
     let c = config::parse("can.toml", &with_address).unwrap();
-    assert!(c.sensors.netft.unwrap().can.unwrap().calibration().is_none());
+    assert!(
+        c.sensors
+            .netft
+            .unwrap()
+            .can
+            .unwrap()
+            .calibration()
+            .is_none()
+    );
 
     let e = err(&CAN.replace("counts_per_torque = 1000000\n", ""));
     assert!(e.reason.contains("together"), "{e}");

@@ -52,6 +52,9 @@ pub struct CanStats {
     pub malformed: AtomicU64,
     /// Requests that timed out.
     pub timeouts: AtomicU64,
+    /// Frames of earlier replies still queued when a new request went out (a reply that came
+    /// after its timeout), discarded so that no later sample is read one reply behind.
+    pub stale: AtomicU64,
 }
 
 fn to_socketcan(frame: &CanFrame) -> Option<socketcan::CanFrame> {
@@ -194,8 +197,37 @@ impl NetftCanDriver {
         Ok(())
     }
 
-    /// Sends `request` and waits for the complete reply.
+    /// Discards frames still queued from earlier replies: tapped, and counted as stale (or as
+    /// malformed when they do not decode).
+    fn discard_queued(&self) {
+        while let Ok(frame) = self.socket.try_read_frame() {
+            let Some(frame) = from_socketcan(&frame) else {
+                continue;
+            };
+            if !in_range(self.base, frame.id()) {
+                continue;
+            }
+            self.stats.received.fetch_add(1, Ordering::Relaxed);
+            if CanMessage::decode(self.base, &frame).is_ok() {
+                self.stats.stale.fetch_add(1, Ordering::Relaxed);
+            } else {
+                self.stats.malformed.fetch_add(1, Ordering::Relaxed);
+            }
+            tap_frame(
+                self.tap.as_ref(),
+                TapDirection::Rx,
+                TapTransport::Can,
+                None,
+                &can_frame_bytes(&frame),
+            );
+        }
+    }
+
+    /// Sends `request` and waits for the complete reply. A reply that arrives after its
+    /// timeout would otherwise stay queued and be taken for the next one, and every timeout
+    /// would leave the samples one more reply behind: queued frames are discarded first.
     pub async fn request(&self, request: CanRequest) -> Result<CanWrench, NetftCanError> {
+        self.discard_queued();
         self.send(request).await?;
         let deadline = tokio::time::Instant::now() + self.timeout;
         let mut assembler = CanAssembler::new();

@@ -162,3 +162,75 @@ async fn scale_factors_and_the_wire_tap() {
     assert_eq!(ids, [(Tx, base), (Rx, base + 5), (Rx, base + 6)]);
     assert_eq!(&frames[0].bytes[4..9], &[1, 0, 0, 0, 0x02]);
 }
+
+/// A reply that comes after its timeout must not make every later sample one reply old (the
+/// fault a 120 s run in the VM showed: four timeouts, samples four polls behind at the end).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_late_reply_does_not_leave_later_samples_behind() {
+    use std::sync::atomic::{AtomicI32, Ordering};
+    let base = 0x0A0;
+    let calls = Arc::new(AtomicI32::new(0));
+    let counter = Arc::clone(&calls);
+    // A device that answers in order, Fx = the requests answered; the 5th answer 60 ms late.
+    let device = socketcan::tokio::CanSocket::open(IFACE).unwrap();
+    tokio::spawn(async move {
+        use socketcan::EmbeddedFrame;
+        while let Ok(request) = device.read_frame().await {
+            let ours = matches!(request.id(), socketcan::Id::Standard(id) if u32::from(id.as_raw()) == base);
+            if !ours || request.data() != [0x02] {
+                continue;
+            }
+            let n = counter.fetch_add(1, Ordering::SeqCst) + 1;
+            if n == 5 {
+                tokio::time::sleep(Duration::from_millis(60)).await;
+            }
+            let short = protocol::netft::can::ShortData {
+                counts: [n as i16, 0, 0, 0, 0, 0],
+                status: 0,
+                sample: n as u16,
+            };
+            for m in short.to_messages() {
+                let f = m.encode(base).unwrap();
+                let id = socketcan::StandardId::new(f.id() as u16).unwrap();
+                let frame = socketcan::CanFrame::new(id, f.data()).unwrap();
+                device.write_frame(frame).await.unwrap();
+            }
+        }
+    });
+    let driver = NetftCanDriver::open(IFACE, base, Duration::from_millis(20)).unwrap();
+    let mut timeouts = 0;
+    let mut fresh = Vec::new();
+    for _ in 0..40 {
+        match driver.read_short().await {
+            Ok(r) => {
+                let CanSample::Short(s) = r.sample else {
+                    panic!("short")
+                };
+                // Fresh: the answer to the request just sent (the emulator answers in order).
+                fresh.push((i32::from(s.counts[0]), calls.load(Ordering::SeqCst)));
+            }
+            Err(e) => {
+                assert!(e.to_string().contains("no reply"), "{e}");
+                fresh.push((-1, calls.load(Ordering::SeqCst)));
+                timeouts += 1;
+            }
+        }
+    }
+    // A reply caught in flight right after a timed-out one may be one old (then the queue is
+    // discarded and the next is fresh again); without the discarding, every sample after the
+    // late reply stays two behind.
+    let behind = fresh
+        .iter()
+        .filter(|(got, answered)| *got >= 0 && got != answered)
+        .count();
+    assert!(
+        behind <= 3,
+        "{behind} samples behind after the late reply: {fresh:?}"
+    );
+    let stats = driver.stats();
+    assert!(timeouts >= 1, "the slow answer timed out");
+    assert!(
+        stats.stale.load(Ordering::Relaxed) >= 1,
+        "the late reply's frames were discarded"
+    );
+}

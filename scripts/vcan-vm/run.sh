@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs one command inside a throw-away qemu VM (software emulation) that has real SocketCAN:
 #   run.sh [--vcan vcan0[,vcan1]|none] [--share DIR]... [--timeout SECONDS] -- COMMAND [ARGS...]
+# HRC_VM_SHARE=DIR[:DIR...] adds --share DIRs (for cargo's runner, which takes no flags).
 # The guest sees the host's / read-only (writes go to a tmpfs overlay and vanish, except inside
 # --share DIRs), the current directory and environment, and vcan0 up. The command's output is
 # printed here; run.sh exits with the command's exit code, or 124 if the VM gave none.
@@ -19,7 +20,11 @@ while [ $# -gt 0 ]; do
     *) break ;;
   esac
 done
-[ $# -gt 0 ] || { sed -n '2,8p' "$0" >&2; exit 2; }
+if [ -n "${HRC_VM_SHARE:-}" ]; then
+  IFS=: read -r -a extra <<< "$HRC_VM_SHARE"
+  for dir in "${extra[@]}"; do [ -n "$dir" ] && shares+=("$(realpath "$dir")"); done
+fi
+[ $# -gt 0 ] || { sed -n '2,9p' "$0" >&2; exit 2; }
 [ -f "$cache/kernel-version" ] || { echo "run.sh: no prepared kernel in $cache; run scripts/vcan-vm/prepare.sh" >&2; exit 2; }
 kver=$(cat "$cache/kernel-version")
 work=$(mktemp -d "${TMPDIR:-/tmp}/hrc-vm.XXXXXX")
