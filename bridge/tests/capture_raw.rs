@@ -5,36 +5,18 @@
 //! carry the forward kinematics of the recorded joints.
 
 mod common;
+#[path = "common/topics.rs"]
+mod topics;
 
-use std::collections::BTreeMap;
 use std::time::Duration;
 
 use bridge::capture::{foxglove, pb};
 use drivers::netft::driver::read_calinfo_tcp;
 use drivers::netft::{NetFtEmulator, NetFtEmulatorConfig, SharedWrench};
-use prost::Message;
 use protocol::netft::Calibration;
 use protocol::netft::rdt::{self, RdtCommand, RdtRequest};
 use protocol::sawyer::{self, JointCommand, datagram::Body};
-
-fn messages(bytes: &[u8]) -> BTreeMap<String, Vec<Vec<u8>>> {
-    let mut out: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
-    for m in mcap::MessageStream::new(bytes).unwrap() {
-        let m = m.unwrap();
-        out.entry(m.channel.topic.clone())
-            .or_default()
-            .push(m.data.into_owned());
-    }
-    out
-}
-
-fn decoded<M: Message + Default>(all: &BTreeMap<String, Vec<Vec<u8>>>, topic: &str) -> Vec<M> {
-    all.get(topic)
-        .unwrap_or_else(|| panic!("no channel {topic}"))
-        .iter()
-        .map(|d| M::decode(&d[..]).unwrap())
-        .collect()
-}
+use topics::{decoded, messages};
 
 /// The calibration the emulator's defaults give (the run read it over TCP, which is not tapped).
 fn default_calibration() -> Calibration {
@@ -147,17 +129,7 @@ fn raw_frames_are_recorded_and_decode_to_the_cycle_values() {
         distinct_netft_samples
     );
     let cal = default_calibration();
-    let wrench_of = |r: &rdt::RdtRecord| {
-        let w = cal.wrench(&r.counts);
-        [
-            w.force_n[0],
-            w.force_n[1],
-            w.force_n[2],
-            w.torque_nm[0],
-            w.torque_nm[1],
-            w.torque_nm[2],
-        ]
-    };
+    let wrench_of = |r: &rdt::RdtRecord| cal.wrench(&r.counts).to_array();
     let raw_wrenches: Vec<[f64; 6]> = records.iter().map(wrench_of).collect();
     let pushed: Vec<&pb::TransportCycle> = cycles
         .iter()

@@ -16,8 +16,9 @@
 //! angles sit at the boundary, where Level 1's one-side SMC chatters, and in the VM a cycle that
 //! wakes a few ms late on a joint state that is one publication old (measured: 2.7 ms late,
 //! 13.9 ms old, no missed period) kicks the chatter out of phase; the pitch then spiked 0.29°
-//! past the band for one cycle (t = 105.9 s of a 120 s run; 0.09° and −0.14° in the two runs
-//! after it). On this host, over UDP, the same scenario stays within 0.2° (scenario_transport.rs).
+//! past the band for one cycle (t = 105.9 s of a 120 s run, before the driver's late-reply fix;
+//! 0.09° and 0° past it in the two runs after the fix). On this host, over UDP, the same
+//! scenario stays within 0.2° (scenario_transport.rs).
 //!
 //! Besides the paper's outcomes, the capture is checked at the wire level: every CAN frame the
 //! bridge sent or received is on `/raw/netft/<tx|rx>` as Linux's 16-byte `struct can_frame`,
@@ -25,13 +26,15 @@
 //! calibration. `HRC_SCENARIO_OUT=DIR` keeps the captures and figures there (a `--share`d
 //! directory of `scripts/vcan-vm/run.sh`); by default they go to the guest's /tmp.
 
-use std::collections::BTreeMap;
 use std::sync::Mutex;
+
+#[path = "common/topics.rs"]
+mod topics;
 
 use bridge::capture::pb;
 use bridge::demo::{DemoFault, DemoOptions, DemoReport, emulator_calibration, transport};
-use prost::Message;
 use protocol::netft::can::{CanAssembler, CanFrame, CanMessage, CanRequest, CanSample};
+use topics::{decoded, messages};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 const IFACE: &str = "vcan0";
@@ -74,26 +77,6 @@ fn run(name: &str, opts: DemoOptions) -> DemoReport {
     report
 }
 
-fn messages(path: &std::path::Path) -> BTreeMap<String, Vec<Vec<u8>>> {
-    let bytes = std::fs::read(path).unwrap();
-    let mut out: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
-    for m in mcap::MessageStream::new(&bytes).unwrap() {
-        let m = m.unwrap();
-        out.entry(m.channel.topic.clone())
-            .or_default()
-            .push(m.data.into_owned());
-    }
-    out
-}
-
-fn decoded<M: Message + Default>(all: &BTreeMap<String, Vec<Vec<u8>>>, topic: &str) -> Vec<M> {
-    all.get(topic)
-        .unwrap_or_else(|| panic!("no channel {topic}"))
-        .iter()
-        .map(|d| M::decode(&d[..]).unwrap())
-        .collect()
-}
-
 /// A tapped `struct can_frame` back to a frame.
 fn can_frame(raw: &pb::RawFrame) -> CanFrame {
     assert_eq!(raw.transport, "can");
@@ -121,7 +104,7 @@ fn experiment_1_with_the_netft_on_can_holds_roll_and_pitch_for_120_s() {
     assert!(f.span_m[0] > 0.8 && f.span_m[1] > 0.9 && f.span_m[2] > 0.2);
 
     // The wire: requests out, two-frame replies in, all on the sensor's ids.
-    let all = messages(&r.capture);
+    let all = messages(&std::fs::read(&r.capture).unwrap());
     let tx: Vec<CanFrame> = decoded::<pb::RawFrame>(&all, "/raw/netft/tx")
         .iter()
         .map(can_frame)
@@ -172,10 +155,11 @@ fn experiment_1_with_the_netft_on_can_holds_roll_and_pitch_for_120_s() {
         (lost as f64) < 0.01 * polls as f64,
         "{lost} of {polls} replies lost"
     );
-    // No reply is read behind its request: the emulator numbers its answers, so the answers on
-    // the bus never trail the requests sent by more than the one in flight (plus one caught
-    // after a timeout). A driver that kept late replies queued fell one further behind at every
-    // timeout (0 → 4 over a 120 s run before the fix; each is 2 ms of hidden F/T delay).
+    // No reply is read behind its request. The emulator numbers its answers, so an answer on
+    // the bus trails the requests sent by 0, or by the requests that timed out while it was
+    // late; once the driver discarded it, the trail is 0 again. A driver that kept late replies
+    // queued stayed one further behind after every timeout (0 → 4 over a 120 s run before the
+    // fix, each 2 ms of F/T delay its age check could not see): then the trail never returns.
     let tx_raw: Vec<pb::RawFrame> = decoded(&all, "/raw/netft/tx");
     let rx_raw: Vec<pb::RawFrame> = decoded(&all, "/raw/netft/rx");
     let mut events: Vec<(u64, bool, CanFrame)> = tx_raw
@@ -184,20 +168,26 @@ fn experiment_1_with_the_netft_on_can_holds_roll_and_pitch_for_120_s() {
         .chain(rx_raw.iter().map(|f| (f.monotonic_ns, false, can_frame(f))))
         .collect();
     events.sort_by_key(|e| e.0);
-    let (mut sent, mut worst_trail) = (0u32, 0u32);
+    let (mut sent, mut trailing_run, mut longest_trailing_run) = (0u32, 0usize, 0usize);
+    let mut trails = std::collections::BTreeMap::<u32, usize>::new();
     for (_, is_tx, f) in &events {
         match (is_tx, CanMessage::decode(BASE, f)) {
             (true, Ok(CanMessage::Request(CanRequest::ShortData))) => sent += 1,
             (false, Ok(CanMessage::Short2(s2))) => {
-                worst_trail = worst_trail.max(sent.wrapping_sub(u32::from(s2.sample)) & 0xFFFF);
+                let trail = sent.wrapping_sub(u32::from(s2.sample)) & 0xFFFF;
+                *trails.entry(trail).or_default() += 1;
+                trailing_run = if trail > 0 { trailing_run + 1 } else { 0 };
+                longest_trailing_run = longest_trailing_run.max(trailing_run);
             }
             _ => {}
         }
     }
-    println!("CAN: answers trail the requests by at most {worst_trail}");
+    println!(
+        "CAN: answers by requests trailed {trails:?}; longest run of trailing answers {longest_trailing_run}"
+    );
     assert!(
-        worst_trail <= 2,
-        "replies read {worst_trail} requests behind"
+        longest_trailing_run < 50,
+        "answers kept trailing their requests for {longest_trailing_run} replies"
     );
     // Sample numbers count up by one between consecutive replies, but for lost ones.
     let steps = samples
@@ -210,17 +200,7 @@ fn experiment_1_with_the_netft_on_can_holds_roll_and_pitch_for_120_s() {
     let (cal, sf) = emulator_calibration();
     let wrenches: Vec<[f64; 6]> = samples
         .iter()
-        .map(|s| {
-            let w = cal.counts16_wrench(&s.counts, &sf);
-            [
-                w.force_n[0],
-                w.force_n[1],
-                w.force_n[2],
-                w.torque_nm[0],
-                w.torque_nm[1],
-                w.torque_nm[2],
-            ]
-        })
+        .map(|s| cal.counts16_wrench(&s.counts, &sf).to_array())
         .collect();
     let cycles: Vec<pb::TransportCycle> = decoded(&all, "/transport/cycle");
     let mut checked = 0;

@@ -197,29 +197,32 @@ impl NetftCanDriver {
         Ok(())
     }
 
-    /// Discards frames still queued from earlier replies: tapped, and counted as stale (or as
-    /// malformed when they do not decode).
+    /// A received frame if it is in the sensor's id range: counted and tapped.
+    fn ours(&self, frame: &socketcan::CanFrame) -> Option<CanFrame> {
+        let frame = from_socketcan(frame).filter(|f| in_range(self.base, f.id()))?;
+        self.stats.received.fetch_add(1, Ordering::Relaxed);
+        tap_frame(
+            self.tap.as_ref(),
+            TapDirection::Rx,
+            TapTransport::Can,
+            None,
+            &can_frame_bytes(&frame),
+        );
+        Some(frame)
+    }
+
+    /// Discards frames still queued from earlier replies: counted as stale (or as malformed
+    /// when they do not decode).
     fn discard_queued(&self) {
         while let Ok(frame) = self.socket.try_read_frame() {
-            let Some(frame) = from_socketcan(&frame) else {
+            let Some(frame) = self.ours(&frame) else {
                 continue;
             };
-            if !in_range(self.base, frame.id()) {
-                continue;
-            }
-            self.stats.received.fetch_add(1, Ordering::Relaxed);
             if CanMessage::decode(self.base, &frame).is_ok() {
                 self.stats.stale.fetch_add(1, Ordering::Relaxed);
             } else {
                 self.stats.malformed.fetch_add(1, Ordering::Relaxed);
             }
-            tap_frame(
-                self.tap.as_ref(),
-                TapDirection::Rx,
-                TapTransport::Can,
-                None,
-                &can_frame_bytes(&frame),
-            );
         }
     }
 
@@ -249,20 +252,9 @@ impl NetftCanDriver {
                 }
                 Ok(Ok(frame)) => frame,
             };
-            let Some(frame) = from_socketcan(&frame) else {
+            let Some(frame) = self.ours(&frame) else {
                 continue;
             };
-            if !in_range(self.base, frame.id()) {
-                continue;
-            }
-            self.stats.received.fetch_add(1, Ordering::Relaxed);
-            tap_frame(
-                self.tap.as_ref(),
-                TapDirection::Rx,
-                TapTransport::Can,
-                None,
-                &can_frame_bytes(&frame),
-            );
             let message = match CanMessage::decode(self.base, &frame) {
                 Ok(m) => m,
                 Err(e) => {

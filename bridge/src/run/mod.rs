@@ -431,44 +431,17 @@ async fn connect_netft_udp(
     }
     tokio::spawn(async move {
         while let Ok(s) = netft.next_sample().await {
-            let w = s.wrench;
-            netft_slot.publish(
-                to_rt(s.mono_ns),
-                WrenchSample {
-                    wrench: [
-                        w.force_n[0],
-                        w.force_n[1],
-                        w.force_n[2],
-                        w.torque_nm[0],
-                        w.torque_nm[1],
-                        w.torque_nm[2],
-                    ],
-                    error_status: (s.severity() == StatusSeverity::Error).then_some(s.status.0),
-                },
-            );
+            netft_slot.publish(to_rt(s.mono_ns), wrench_sample(&s.wrench, s.status));
         }
         tracing::warn!("Net F/T driver ended");
     });
     Ok(())
 }
 
-/// One short-data reply in SI, with the status word rebuilt from its upper half (inferred).
-fn can_wrench_sample(
-    short: &protocol::netft::can::ShortData,
-    cal: &protocol::netft::Calibration,
-    scale_factors: &[u16; 6],
-) -> WrenchSample {
-    let w = cal.counts16_wrench(&short.counts, scale_factors);
-    let status = protocol::netft::StatusWord::from_upper_half(short.status);
+/// A wrench and its status word as the RT thread reads them (an error status stops the robot).
+fn wrench_sample(w: &protocol::netft::Wrench, status: protocol::netft::StatusWord) -> WrenchSample {
     WrenchSample {
-        wrench: [
-            w.force_n[0],
-            w.force_n[1],
-            w.force_n[2],
-            w.torque_nm[0],
-            w.torque_nm[1],
-            w.torque_nm[2],
-        ],
+        wrench: w.to_array(),
         error_status: (status.severity() == StatusSeverity::Error).then_some(status.0),
     }
 }
@@ -541,9 +514,13 @@ async fn connect_netft_can(
             match driver.read_short().await {
                 Ok(r) => {
                     if let CanSample::Short(short) = r.sample {
+                        // The 16-bit status is the upper half of the status word (inferred).
                         netft_slot.publish(
                             to_rt(r.mono_ns),
-                            can_wrench_sample(&short, &cal, &scale_factors),
+                            wrench_sample(
+                                &cal.counts16_wrench(&short.counts, &scale_factors),
+                                protocol::netft::StatusWord::from_upper_half(short.status),
+                            ),
                         );
                     }
                 }

@@ -18,6 +18,15 @@ pub struct Wrench {
     pub torque_nm: [f64; 3],
 }
 
+impl Wrench {
+    /// Fx, Fy, Fz, Tx, Ty, Tz.
+    pub fn to_array(&self) -> [f64; 6] {
+        let [fx, fy, fz] = self.force_n;
+        let [tx, ty, tz] = self.torque_nm;
+        [fx, fy, fz, tx, ty, tz]
+    }
+}
+
 /// What is needed to turn counts into newtons and newton-metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Calibration {
