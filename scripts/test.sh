@@ -43,11 +43,15 @@ if [ "${HRC_SKIP_VM:-0}" != 1 ]; then
   echo "== SocketCAN tests inside the VM (vcan0): the CAN driver and emulator, and paper B's"
   echo "   experiment 1 with the Net F/T on CAN (one VM boot per test binary)"
   bash scripts/setup-vm.sh
+  # The scenario's captures are kept in target/vm-out (shared into the VM); its figures are
+  # printed (--show-output).
+  rm -rf target/vm-out && mkdir -p target/vm-out
   HRC_CAN_PYTHON="$root/.venv-can/bin/python" \
+    HRC_VM_SHARE="$root/target/vm-out" HRC_SCENARIO_OUT="$root/target/vm-out" \
     cargo test -p drivers -p bridge --features drivers/vcan-tests,bridge/vcan-tests \
     --test netft_can --test scenario_transport_can \
     --config "target.x86_64-unknown-linux-gnu.runner=[\"$root/scripts/vcan-vm/run.sh\",\"--\"]" \
-    2>&1 | tee target/test-output-vcan.txt
+    -- --show-output 2>&1 | tee target/test-output-vcan.txt
 else
   echo "!! HRC_SKIP_VM=1: SocketCAN tests are SKIPPED"
   summary+=("vcan: skipped (HRC_SKIP_VM=1)")

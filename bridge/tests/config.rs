@@ -239,3 +239,25 @@ fn bridge_run_with_a_bad_config_exits_2_and_names_the_field() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bridge_run_names_a_can_interface_it_cannot_open() {
+    // No SocketCAN on this kernel (EAFNOSUPPORT), or no such interface (ENODEV): either way
+    // the run ends before the robot is touched, naming the interface.
+    let text = CAN.replace("interface = \"can0\"", "interface = \"hrc-none0\"");
+    let loaded = config::LoadedConfig {
+        path: "can.toml".into(),
+        config: config::parse("can.toml", &text).unwrap(),
+        text,
+    };
+    let opts = bridge::run::RunOptions {
+        handle_signals: false,
+        ..bridge::run::RunOptions::default()
+    };
+    let err = bridge::run::run(&loaded, opts).unwrap_err();
+    let chain = format!("{err:#}");
+    assert!(
+        chain.contains("opening hrc-none0 for the Net F/T"),
+        "{chain}"
+    );
+}

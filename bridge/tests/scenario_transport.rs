@@ -13,7 +13,11 @@
 
 use std::sync::Mutex;
 
+#[path = "common/transport_outcomes.rs"]
+mod transport_outcomes;
+
 use bridge::demo::{DemoFault, DemoOptions, DemoReport, transport};
+use transport_outcomes::{assert_passed, assert_stall_stopped};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -50,11 +54,6 @@ fn run(name: &str, opts: DemoOptions) -> DemoReport {
         report = once();
     }
     report
-}
-
-fn assert_passed(report: &DemoReport) {
-    let failed: Vec<_> = report.outcomes.iter().filter(|o| !o.pass).collect();
-    assert!(failed.is_empty(), "outcomes not met: {failed:#?}");
 }
 
 #[test]
@@ -100,11 +99,5 @@ fn the_ft_stream_stopping_mid_run_safe_stops_the_sawyer_within_budget() {
             ..DemoOptions::default()
         },
     );
-    assert_passed(&r);
-    assert!(
-        r.stop_reason.contains("stale_input") && r.stop_reason.contains("ForceTorque"),
-        "stop: {}",
-        r.stop_reason
-    );
-    assert!(r.figures.stall_detected_ms.is_some() && r.figures.stall_at_rest_ms.is_some());
+    assert_stall_stopped(&r);
 }

@@ -30,11 +30,14 @@ use std::sync::Mutex;
 
 #[path = "common/topics.rs"]
 mod topics;
+#[path = "common/transport_outcomes.rs"]
+mod transport_outcomes;
 
 use bridge::capture::pb;
 use bridge::demo::{DemoFault, DemoOptions, DemoReport, emulator_calibration, transport};
 use protocol::netft::can::{CanAssembler, CanFrame, CanMessage, CanRequest, CanSample};
 use topics::{decoded, messages};
+use transport_outcomes::{assert_passed, assert_stall_stopped};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 const IFACE: &str = "vcan0";
@@ -97,8 +100,7 @@ fn experiment_1_with_the_netft_on_can_holds_roll_and_pitch_for_120_s() {
             ..DemoOptions::default()
         },
     );
-    let failed: Vec<_> = r.outcomes.iter().filter(|o| !o.pass).collect();
-    assert!(failed.is_empty(), "outcomes not met: {failed:#?}");
+    assert_passed(&r);
     let f = &r.figures;
     assert!(f.held_s > 118.0, "held only {} s", f.held_s);
     assert!(f.span_m[0] > 0.8 && f.span_m[1] > 0.9 && f.span_m[2] > 0.2);
@@ -232,12 +234,5 @@ fn the_ft_going_silent_on_can_safe_stops_the_sawyer_within_budget() {
             ..DemoOptions::default()
         },
     );
-    let failed: Vec<_> = r.outcomes.iter().filter(|o| !o.pass).collect();
-    assert!(failed.is_empty(), "outcomes not met: {failed:#?}");
-    assert!(
-        r.stop_reason.contains("stale_input") && r.stop_reason.contains("ForceTorque"),
-        "stop: {}",
-        r.stop_reason
-    );
-    assert!(r.figures.stall_detected_ms.is_some() && r.figures.stall_at_rest_ms.is_some());
+    assert_stall_stopped(&r);
 }
