@@ -109,7 +109,7 @@ pub struct TransportEmulators {
     /// a stall was injected.
     pub netft: Option<NetFtEmulator>,
     /// The Net F/T's CAN side (`transport = "can"`); `None` after a stall was injected.
-    pub netft_can: Option<CanEmulator>,
+    pub netft_can: Option<drivers::netft_can::RunningNetftCanEmulator>,
 }
 
 impl TransportEmulators {
@@ -122,28 +122,10 @@ impl TransportEmulators {
             silenced = true;
         }
         if let Some(c) = self.netft_can.take() {
-            c.task.abort();
+            c.shutdown();
             silenced = true;
         }
         silenced
-    }
-}
-
-/// The Net F/T's CAN interface emulated on a SocketCAN interface, answering from the world.
-#[derive(Debug)]
-pub struct CanEmulator {
-    /// The interface (e.g. `vcan0`).
-    pub interface: String,
-    /// The base identifier it answers on.
-    pub base_id: u32,
-    /// Frames sent and requests received.
-    pub stats: Arc<drivers::netft_can::CanStats>,
-    task: tokio::task::JoinHandle<std::result::Result<(), drivers::netft_can::NetftCanError>>,
-}
-
-impl Drop for CanEmulator {
-    fn drop(&mut self) {
-        self.task.abort();
     }
 }
 
@@ -156,21 +138,23 @@ struct WorldCounts {
 impl drivers::netft_can::CanWrenchSource for WorldCounts {
     fn counts(&mut self) -> [i32; 6] {
         use drivers::netft::ForceSource as _;
-        let w = self.world.wrench(0.0);
-        self.calibration.to_counts(&protocol::netft::Wrench {
-            force_n: [w[0], w[1], w[2]],
-            torque_nm: [w[3], w[4], w[5]],
-        })
+        let w = protocol::netft::Wrench::from_array(self.world.wrench(0.0));
+        self.calibration.to_counts(&w)
     }
 }
 
 /// The calibration the emulators use when the configuration gives none: the UDP emulator's
-/// (N and N·m at 10⁶ counts per unit, 16-bit scale factors 4000: 1/250 N and 1/250 N·m per
-/// short-data count, ±131 N full scale).
+/// defaults (N and N·m at 10⁶ counts per unit, 16-bit scale factors 4000: 1/250 N and
+/// 1/250 N·m per short-data count, ±131 N full scale).
 pub fn emulator_calibration() -> (protocol::netft::Calibration, [u16; 6]) {
     let e = NetFtEmulatorConfig::default();
-    let cal = protocol::netft::Calibration::new(1e6, 1e6, e.force_unit, e.torque_unit)
-        .expect("a positive calibration");
+    let cal = protocol::netft::Calibration::new(
+        f64::from(e.sensor.counts_per_force),
+        f64::from(e.sensor.counts_per_torque),
+        e.force_unit,
+        e.torque_unit,
+    )
+    .expect("the emulator's default calibration is positive");
     (cal, e.scale_factors)
 }
 
@@ -267,18 +251,12 @@ pub async fn start_transport_emulators(
                     )
                 })?
                 .with_scale_factors(scale_factors);
-            let stats = emulator.stats();
-            let source: Arc<tokio::sync::Mutex<dyn drivers::netft_can::CanWrenchSource>> =
-                Arc::new(tokio::sync::Mutex::new(WorldCounts {
+            Some(
+                emulator.start(Arc::new(tokio::sync::Mutex::new(WorldCounts {
                     world: world.clone(),
                     calibration,
-                }));
-            Some(CanEmulator {
-                interface: c.interface.clone(),
-                base_id: c.base_id,
-                stats,
-                task: tokio::spawn(emulator.serve(source)),
-            })
+                }))),
+            )
         }
         _ => None,
     };
@@ -842,7 +820,7 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
             opts.experiment,
             emu.sawyer.addr(),
             match (&emu.netft, &emu.netft_can) {
-                (_, Some(c)) => format!("CAN {} base {:#x}", c.interface, c.base_id),
+                (_, Some(c)) => format!("CAN {} base {:#x}", c.interface(), c.base()),
                 (Some(e), None) => format!("RDT udp {}", e.rdt_addr()),
                 (None, None) => String::new(),
             },

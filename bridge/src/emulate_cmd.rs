@@ -78,7 +78,7 @@ pub fn run_all(args: &AllArgs) -> anyhow::Result<()> {
             ));
         }
         if let Some(c) = &emu.netft_can {
-            netft.push(format!("CAN {} base {:#x}", c.interface, c.base_id));
+            netft.push(format!("CAN {} base {:#x}", c.interface(), c.base()));
         }
         eprintln!(
             "emulate all ({}): Sawyer udp {}, Net F/T {}; the hand grips 1 s after the first velocity command (Ctrl-C to stop)",
@@ -104,10 +104,11 @@ pub fn run_all(args: &AllArgs) -> anyhow::Result<()> {
                 "netft": emu.netft.as_ref().map(|n| n.stats()),
                 "netft_can": emu.netft_can.as_ref().map(|c| {
                     use std::sync::atomic::Ordering::Relaxed;
+                    let stats = c.stats();
                     serde_json::json!({
-                        "requests": c.stats.received.load(Relaxed),
-                        "frames_sent": c.stats.sent.load(Relaxed),
-                        "malformed": c.stats.malformed.load(Relaxed),
+                        "requests": stats.received.load(Relaxed),
+                        "frames_sent": stats.sent.load(Relaxed),
+                        "malformed": stats.malformed.load(Relaxed),
                     })
                 }),
                 "world_phase": format!("{phase:?}"),

@@ -2,8 +2,9 @@
 //! one, as a user would run them in two terminals: the run connects to the emulated Sawyer and
 //! Net F/T at the configuration's addresses, and the world's guiding hand moves the tool.
 
+use std::io::BufRead as _;
 use std::net::{TcpListener, UdpSocket};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use bridge::capture::pb;
@@ -25,6 +26,26 @@ fn free_tcp() -> u16 {
         .local_addr()
         .unwrap()
         .port()
+}
+
+/// Waits until `bridge emulate all` prints its banner (after every emulator is bound) and keeps
+/// forwarding its stderr so it never blocks on a full pipe.
+fn wait_until_serving(child: &mut Child) {
+    let stderr = child.stderr.take().expect("stderr piped");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            eprintln!("{line}");
+            if line.starts_with("emulate all (") {
+                let _ = tx.send(());
+            }
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(30))
+        .expect("bridge emulate all printed its banner within 30 s");
 }
 
 #[test]
@@ -64,9 +85,10 @@ channels = ["cycles", "signals", "timing"]
         .arg(&file)
         .args(["--duration", "12"])
         .stdout(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()
         .expect("bridge emulate all starts");
-    std::thread::sleep(Duration::from_millis(1500));
+    wait_until_serving(&mut emulators);
 
     let capture = dir.join("run.mcap");
     let report = run(
@@ -142,18 +164,11 @@ fn emulate_all_serves_a_handover_config_that_bridge_run_drives() {
         .arg(&file)
         .args(["--duration", "12"])
         .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
         .spawn()
         .expect("bridge emulate all starts");
-    let t0 = std::time::Instant::now();
-    while !link.exists() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(5),
-            "no station pty at {}",
-            link.display()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    std::thread::sleep(Duration::from_millis(300));
+    wait_until_serving(&mut emulators);
+    assert!(link.exists(), "no station pty at {}", link.display());
     let capture = dir.join("run.mcap");
     let report = run(
         &bridge::config::load(&file).unwrap(),

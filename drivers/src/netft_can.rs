@@ -336,6 +336,17 @@ impl NetftCanEmulator {
         self.stats.clone()
     }
 
+    /// Serves requests on a tokio task (call inside a runtime) until the handle is shut down
+    /// or dropped.
+    pub fn start(self, source: Arc<Mutex<dyn CanWrenchSource>>) -> RunningNetftCanEmulator {
+        RunningNetftCanEmulator {
+            interface: self.iface.clone(),
+            base: self.base,
+            stats: self.stats(),
+            task: tokio::spawn(self.serve(source)),
+        }
+    }
+
     /// Serves requests until the socket fails; bias subtracts the counts at that moment.
     pub async fn serve(self, source: Arc<Mutex<dyn CanWrenchSource>>) -> Result<(), NetftCanError> {
         let mut bias = [0i32; 6];
@@ -400,6 +411,43 @@ impl NetftCanEmulator {
                 self.stats.sent.fetch_add(1, Ordering::Relaxed);
             }
         }
+    }
+}
+
+/// A [`NetftCanEmulator`] serving on its task ([`NetftCanEmulator::start`]).
+#[derive(Debug)]
+pub struct RunningNetftCanEmulator {
+    interface: String,
+    base: u32,
+    stats: Arc<CanStats>,
+    task: tokio::task::JoinHandle<Result<(), NetftCanError>>,
+}
+
+impl RunningNetftCanEmulator {
+    /// The interface it answers on.
+    pub fn interface(&self) -> &str {
+        &self.interface
+    }
+
+    /// The base identifier it answers for.
+    pub fn base(&self) -> u32 {
+        self.base
+    }
+
+    /// Counters (requests received, frames sent, malformed).
+    pub fn stats(&self) -> Arc<CanStats> {
+        self.stats.clone()
+    }
+
+    /// Stops answering: the sensor goes silent on the bus.
+    pub fn shutdown(&self) {
+        self.task.abort();
+    }
+}
+
+impl Drop for RunningNetftCanEmulator {
+    fn drop(&mut self) {
+        self.task.abort();
     }
 }
 

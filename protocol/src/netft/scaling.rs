@@ -19,6 +19,14 @@ pub struct Wrench {
 }
 
 impl Wrench {
+    /// From Fx, Fy, Fz, Tx, Ty, Tz.
+    pub fn from_array(w: [f64; 6]) -> Self {
+        Self {
+            force_n: [w[0], w[1], w[2]],
+            torque_nm: [w[3], w[4], w[5]],
+        }
+    }
+
     /// Fx, Fy, Fz, Tx, Ty, Tz.
     pub fn to_array(&self) -> [f64; 6] {
         let [fx, fy, fz] = self.force_n;
