@@ -692,8 +692,19 @@ pub fn validate(c: &Config) -> Result<(), Invalid> {
             "every angle must be finite".into(),
         ));
     }
-
-    validate_common(c)
+    validate_common(c)?;
+    // T_s is the loop period (paper B §8.2 ii); the controller's integrators step by at most T_s.
+    let period_s = c.realtime.period_ms / 1000.0;
+    if (p.ts - period_s).abs() > 1e-9 {
+        return Err(bad(
+            "controller.transport.ts",
+            format!(
+                "must equal the loop period realtime.period_ms ({period_s} s), got {} s",
+                p.ts
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn validate_netft(n: &NetFtConfig) -> Result<(), Invalid> {

@@ -91,6 +91,9 @@ fn out_of_range_values_are_named_with_the_reason() {
     let e = err(&format!("{GOOD}\n[realtime]\nperiod_ms = 0\n"));
     assert_eq!(e.field, "realtime.period_ms");
     assert!(e.reason.contains("between 1 and 1000 ms"), "{e}");
+    let e = err(&format!("{GOOD}\n[realtime]\nperiod_ms = 10\n"));
+    assert_eq!(e.field, "controller.transport.ts");
+    assert!(e.reason.contains("loop period"), "{e}");
     let e = err(&format!("{GOOD}\n[realtime]\npriority = 120\n"));
     assert_eq!(e.field, "realtime.priority");
     let e = err(&format!("{GOOD}\n[safety]\nramp_down_s = 0.5\n"));

@@ -8,8 +8,10 @@
 //! The runs are real time and share the machine's two cores, so they run one at a time. On this
 //! shared VM the host sometimes stalls threads for more than the F/T staleness budget (50 ms),
 //! and the supervisor then rightly stops the run: the nominal scenarios run with 250 ms input
-//! budgets, and one stopped on a stale input anyway (and only that way) is run again, loudly, at
-//! most twice. The stall test keeps the shipped 50 ms: the stop itself is what it checks.
+//! budgets. A nominal run is run again, loudly ("HOST STALL"), at most twice, when it was stopped
+//! on a stale input anyway, or missed an outcome after its RT loop missed periods or its inputs
+//! paused beyond the shipped 50 ms; a run that missed an outcome on time fails. The stall test
+//! keeps the shipped 50 ms: the stop itself is what it checks.
 
 use std::sync::Mutex;
 
@@ -25,6 +27,10 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// host stalls of 66–133 ms of the emulators' and drivers' threads in three runs in a row,
 /// beyond the shipped 50 ms (F/T) / 60 ms (robot state); the stall test checks those.
 const NOMINAL_STALE_BUDGET_MS: f64 = 250.0;
+
+/// The shipped F/T budget (`safety.netft_max_age_ms`): inputs older than this in a nominal run
+/// mean the host paused the I/O threads.
+const SHIPPED_STALE_BUDGET_MS: f64 = 50.0;
 
 fn run(name: &str, opts: DemoOptions) -> DemoReport {
     let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
@@ -45,15 +51,44 @@ fn run(name: &str, opts: DemoOptions) -> DemoReport {
     };
     let mut report = once();
     for attempt in 2..=3 {
-        if opts.fault.is_some() || !report.stop_reason.contains("stale_input") {
+        let Some(stall) = host_stall(&report) else {
+            break;
+        };
+        if opts.fault.is_some() {
             break;
         }
-        println!(
-            "HOST STALL: the F/T input went stale without an injected fault; attempt {attempt} of 3"
-        );
+        println!("HOST STALL: {stall}; attempt {attempt} of 3");
         report = once();
     }
     report
+}
+
+/// Why a nominal run that missed an outcome was not nominal on this host, if it was not: it
+/// was stopped on a stale input, its RT loop missed periods, or an input it used aged beyond
+/// the shipped budgets (the controller then acted on samples up to that old).
+fn host_stall(report: &DemoReport) -> Option<String> {
+    let t = &report.timing;
+    if report.stop_reason.contains("stale_input") {
+        Some(format!(
+            "stopped on a stale input without an injected fault ({})",
+            report.stop_reason
+        ))
+    } else if report.passed() {
+        None
+    } else if t.missed_periods > 0 {
+        Some(format!(
+            "outcomes missed while the RT loop missed {} periods (max wake-up {:.1} ms)",
+            t.missed_periods,
+            t.lateness.max_us / 1e3
+        ))
+    } else if t.input_age.max_us > SHIPPED_STALE_BUDGET_MS * 1e3 {
+        Some(format!(
+            "outcomes missed after the inputs paused for {:.1} ms (shipped budget {SHIPPED_STALE_BUDGET_MS} ms)",
+            t.input_age.max_us / 1e3
+        ))
+    } else {
+        None
+    }
 }
 
 #[test]

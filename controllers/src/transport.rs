@@ -94,7 +94,7 @@ impl Default for SensorMount {
 #[serde(default)]
 pub struct TransportParams {
     /// Nominal control period `T_s` (s); §8.2 ii): 20 ms. Used when an input's `dt` is not a
-    /// positive finite number.
+    /// positive finite number, and the longest step the integrators take (line 24, eqs. 31, 41).
     pub ts: f64,
     /// Singular-value tolerance of every pseudoinverse (§2.3; not given in the paper).
     pub pinv_tolerance: f64,
@@ -228,7 +228,7 @@ impl TransportParams {
 /// Measurements for one control period (pseudo-code line 1); logging these is enough to replay.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TransportInput {
-    /// Time since the previous step `T_s` (s).
+    /// Time since the previous step (s): `T_s`, or a multiple after missed periods.
     pub dt: f64,
     /// Measured joint positions `q` (rad).
     pub q: Joints,
@@ -241,7 +241,7 @@ pub struct TransportInput {
 /// Internal signals of one step (what the paper plots in figs. 9–14).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TransportDiagnostics {
-    /// The `dt` actually used (s).
+    /// The elapsed time used for Ḟ (s); the integrators step by `min(dt, T_s)`.
     pub dt: f64,
     /// Tool position in the base (m).
     pub position: [f64; 3],
@@ -378,6 +378,11 @@ impl<K: ArmKinematics> TransportController<K> {
         } else {
             p.ts
         };
+        // The integrators (q̇_c, line 24, and the adaptive gains, lines 7–8) advance by at most
+        // one nominal period T_s. After missed periods the robot held its last command; a longer
+        // step would multiply Level 3's switching term (eq. 42) into a jump of the velocity
+        // command (seen: 0.16 s after a host stall → 1.9 rad/s on joint 2). Ḟ keeps the elapsed time.
+        let ts_step = ts.min(p.ts);
 
         // Line 1: [q, q̇, F] = GetRobotStateAndForce (F in tool axes, paper B's sign).
         let q = input.q;
@@ -465,9 +470,9 @@ impl<K: ArmKinematics> TransportController<K> {
         });
 
         // Line 7: W₁ = W₁,prev + T_s μ₁ f_ASG(φ₁, φ₁,prev), eq. (31).
-        let w1 = SVector::<f64, 3>::from_fn(|i, _| self.w1[i].update(gate1[i], ts));
+        let w1 = SVector::<f64, 3>::from_fn(|i, _| self.w1[i].update(gate1[i], ts_step));
         // Line 8: W̄₂ = W̄₂,prev + T_s μ₂ f_ASG(φ₂, φ₂,prev), eq. (41).
-        let w2bar = SVector::<f64, 2>::from_fn(|i, _| self.w2bar[i].update(gate2[i], ts));
+        let w2bar = SVector::<f64, 2>::from_fn(|i, _| self.w2bar[i].update(gate2[i], ts_step));
 
         // Lines 9–10: A₁ = v2m(pos(φ₁)) K₁ H₁ J, b₁ = −W₁ pos(φ₁) u₁⁺, eqs. (28)–(30);
         // H₁ picks the roll/pitch/yaw-rate rows of J with sign(angle − ref), eq. (29).
@@ -506,7 +511,7 @@ impl<K: ArmKinematics> TransportController<K> {
 
         // Line 24: q̇_c = q̇_{c,prev} + T_s q̈_{c,4} (the first step starts from the measured q̇).
         let dq_prev = self.dq_command_prev.unwrap_or(dq);
-        let dq_command = dq_prev + ddq * ts;
+        let dq_command = dq_prev + ddq * ts_step;
 
         // Line 25 (SendToJointControllers) is the caller's: it sends `dq_command`.
         // Line 26: keep q̇_c and F for the next period (φ_prev and W_prev live in the gains).

@@ -377,3 +377,32 @@ fn pose_angles_and_rates_agree_with_the_model_rpy_jacobian() {
         );
     }
 }
+
+#[test]
+fn a_step_after_missed_periods_changes_the_command_by_one_nominal_step_at_most() {
+    // Guided for 2 s, then one step 8 periods late (a 160 ms stall): the integrators take one
+    // T_s, so with an unchanged wrench the late step commands what an on-time step would.
+    let p = TransportParams::default();
+    let mut c = TransportController::new(p);
+    let (mut q, mut dq) = (q0(), Joints::zeros());
+    let wrench = [0.0, 3.0, -1.0, 0.0, 0.0, 0.0];
+    for _ in 0..100 {
+        let out = c.step(&input(q, dq, wrench));
+        dq = out.dq_command;
+        q += dq * p.ts;
+    }
+    let (mut on_time, mut late) = (c.clone(), c.clone());
+    let a = on_time.step(&input(q, dq, wrench));
+    let b = late.step(&TransportInput {
+        dt: 8.0 * p.ts,
+        ..input(q, dq, wrench)
+    });
+    assert_eq!(a.dq_command, b.dq_command);
+    let change = (b.dq_command - dq).norm();
+    let one_step = b.ddq_command.norm() * p.ts;
+    assert!(
+        change <= one_step + 1e-12,
+        "command changed {change} rad/s, one step is {one_step}"
+    );
+    assert!(change > 0.0, "the controller acted");
+}
