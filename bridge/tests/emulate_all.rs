@@ -1,14 +1,20 @@
 //! `bridge emulate all --config FILE` in one process and `bridge run --config FILE` in this
 //! one, as a user would run them in two terminals: the run connects to the emulated Sawyer and
 //! Net F/T at the configuration's addresses, and the world's guiding hand moves the tool.
+//!
+//! Both tests are real time on two cores, so they run one at a time. A run stopped on a stale
+//! input is run again (fresh emulators), loudly ("HOST STALL") and at most twice, only when its
+//! own RT loop shows the host paused it: a missed period or a wake-up ≥ 10 ms late (seen in a
+//! cold CI run: a 26.6 ms wake-up, the Net F/T emulator's stream 68 ms old).
 
 use std::io::BufRead as _;
 use std::net::{TcpListener, UdpSocket};
 use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
 use std::time::Duration;
 
 use bridge::capture::pb;
-use bridge::run::{RunOptions, run};
+use bridge::run::{RunOptions, RunReport, run};
 use bridge::safety::StopReason;
 use prost::Message as _;
 
@@ -48,8 +54,66 @@ fn wait_until_serving(child: &mut Child) {
         .expect("bridge emulate all printed its banner within 30 s");
 }
 
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// An RT-loop wake-up this late (ms) means the host paused the bridge's threads.
+const HOST_PAUSE_MS: f64 = 10.0;
+
+/// Starts `bridge emulate all --config file` (stdout kept when `keep_stdout`), runs
+/// `bridge run` on the same file for `seconds` into `capture` and stops the emulators; again
+/// on a proven host pause (module docs). Returns the report and the emulators' stdout.
+fn run_against_emulate_all(
+    file: &std::path::Path,
+    seconds: f64,
+    capture: &std::path::Path,
+    before_run: impl Fn(),
+) -> (RunReport, String) {
+    for attempt in 1..=3 {
+        let mut emulators = Command::new(env!("CARGO_BIN_EXE_bridge"))
+            .args(["emulate", "all", "--config"])
+            .arg(file)
+            .args(["--duration", "12"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("bridge emulate all starts");
+        wait_until_serving(&mut emulators);
+        before_run();
+        let report = run(
+            &bridge::config::load(file).unwrap(),
+            RunOptions {
+                seconds: Some(seconds),
+                handle_signals: false,
+                capture_path: Some(capture.to_path_buf()),
+                command_line: "test".into(),
+                ..RunOptions::default()
+            },
+        );
+        let _ = emulators.kill();
+        let out = emulators.wait_with_output().unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        let report = report.expect("the run connects to the emulators");
+        println!("{}", report.summary_text());
+        let t = &report.timing;
+        let late_ms = t.lateness.max_us / 1e3;
+        let stale = matches!(report.stop_reason, Some(StopReason::StaleInput { .. }));
+        if stale && (t.missed_periods > 0 || late_ms >= HOST_PAUSE_MS) && attempt < 3 {
+            println!(
+                "HOST STALL: stopped on a stale input while the RT loop missed {} periods \
+                 (latest wake-up {late_ms:.1} ms); attempt {} of 3",
+                t.missed_periods,
+                attempt + 1
+            );
+            continue;
+        }
+        return (report, stdout);
+    }
+    unreachable!("the loop returns")
+}
+
 #[test]
 fn emulate_all_serves_a_transport_config_that_bridge_run_drives() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     let dir = std::env::temp_dir().join(format!("bridge-emulate-all-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let text = format!(
@@ -80,31 +144,8 @@ channels = ["cycles", "signals", "timing"]
     );
     let file = dir.join("transport.toml");
     std::fs::write(&file, &text).unwrap();
-    let mut emulators = Command::new(env!("CARGO_BIN_EXE_bridge"))
-        .args(["emulate", "all", "--config"])
-        .arg(&file)
-        .args(["--duration", "12"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("bridge emulate all starts");
-    wait_until_serving(&mut emulators);
-
     let capture = dir.join("run.mcap");
-    let report = run(
-        &bridge::config::load(&file).unwrap(),
-        RunOptions {
-            seconds: Some(5.0),
-            handle_signals: false,
-            capture_path: Some(capture.clone()),
-            command_line: "test".into(),
-            ..RunOptions::default()
-        },
-    );
-    let _ = emulators.kill();
-    let _ = emulators.wait();
-    let report = report.expect("the run connects to the emulators");
-    println!("{}", report.summary_text());
+    let (report, _) = run_against_emulate_all(&file, 5.0, &capture, || {});
     assert_eq!(report.stop_reason, Some(StopReason::EndOfRun));
     assert!(report.cycles > 200, "{} cycles", report.cycles);
 
@@ -134,6 +175,7 @@ channels = ["cycles", "signals", "timing"]
 /// `bridge run` calibrates the hand MTw, connects and reaches toward the operator's hand.
 #[test]
 fn emulate_all_serves_a_handover_config_that_bridge_run_drives() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     let dir = std::env::temp_dir().join(format!("bridge-emulate-all-h-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let link = dir.join("mtw-station");
@@ -159,35 +201,11 @@ fn emulate_all_serves_a_handover_config_that_bridge_run_drives() {
         );
     let file = dir.join("handover.toml");
     std::fs::write(&file, &text).unwrap();
-    let mut emulators = Command::new(env!("CARGO_BIN_EXE_bridge"))
-        .args(["emulate", "all", "--config"])
-        .arg(&file)
-        .args(["--duration", "12"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("bridge emulate all starts");
-    wait_until_serving(&mut emulators);
-    assert!(link.exists(), "no station pty at {}", link.display());
     let capture = dir.join("run.mcap");
-    let report = run(
-        &bridge::config::load(&file).unwrap(),
-        RunOptions {
-            seconds: Some(4.0),
-            handle_signals: false,
-            capture_path: Some(capture.clone()),
-            command_line: "test".into(),
-            ..RunOptions::default()
-        },
-    );
-    let _ = emulators.kill();
-    let out = emulators.wait_with_output().unwrap();
-    let report = report.expect("the run connects to the emulators");
-    println!(
-        "{}\n{}",
-        report.summary_text(),
-        String::from_utf8_lossy(&out.stdout)
-    );
+    let (report, stdout) = run_against_emulate_all(&file, 4.0, &capture, || {
+        assert!(link.exists(), "no station pty at {}", link.display());
+    });
+    println!("{stdout}");
     assert_eq!(report.stop_reason, Some(StopReason::EndOfRun));
     assert!(report.cycles > 3000, "{} cycles", report.cycles);
 

@@ -47,13 +47,24 @@ fn config(version: VersionChoice) -> ClientConfig {
     }
 }
 
+thread_local! {
+    /// Longest time this thread waited between two states in [`run_cycles`].
+    static LONGEST_STATE_GAP: std::cell::Cell<Duration> = const { std::cell::Cell::new(Duration::ZERO) };
+}
+
 /// Runs `cycles` torque cycles commanding `tau0` on joint 1; returns the last tau_J_d seen.
 fn run_cycles(client: &mut Client, cycles: usize, tau0: f64) -> Result<f64, ClientError> {
     let mut ctl = client.start_torque_control()?;
     let mut last = 0.0;
+    let mut previous: Option<Instant> = None;
     for _ in 0..cycles {
-        let s = ctl.recv_state()?;
-        last = s.tau_j_d[0];
+        let s = ctl.recv_state();
+        let now = Instant::now();
+        if let Some(p) = previous {
+            LONGEST_STATE_GAP.with(|g| g.set(g.get().max(now - p)));
+        }
+        previous = Some(now);
+        last = s?.tau_j_d[0];
         let mut tau = [0.0; 7];
         tau[0] = tau0;
         ctl.send_torques(&tau)?;
@@ -65,25 +76,27 @@ fn run_cycles(client: &mut Client, cycles: usize, tau0: f64) -> Result<f64, Clie
 
 fn clean_loop(version: VersionChoice, expected: Version) {
     realtime_threads();
-    let emu = emulator(AcceptVersion::Any, FaultConfig::default());
-    let mut c = Client::connect(&emu.addr.to_string(), config(version)).expect("connects");
-    assert_eq!(c.version(), expected);
-    assert_eq!(c.urdf().is_some(), expected == Version::V10);
-    if let Some(u) = c.urdf() {
-        assert!(u.contains("panda_joint7") && u.contains("position_based_velocity_limits"));
-    }
-    let s = c.read_once().expect("state");
-    assert!((s.o_ddp_o[2] + 9.81).abs() < 1e-5 && s.o_ddp_o[0] == 0.0 && s.o_ddp_o[1] == 0.0);
-    assert_eq!(s.robot_mode, RobotMode::Idle);
-    c.set_joint_impedance([3000.0, 3000.0, 3000.0, 2500.0, 2500.0, 2000.0, 2000.0])
-        .expect("setter");
-    c.set_cartesian_impedance([3000.0, 3000.0, 3000.0, 300.0, 300.0, 300.0])
-        .expect("setter");
-    // 10 s at 1 kHz of zero torque (the arm rests under the robot's own compensation), then
-    // 2 s commanding 0.5 Nm on joint 1: the rate limit and the filter shape the step, the
-    // robot echoes it in tau_J_d.
-    run_cycles(&mut c, LOOP_CYCLES, 0.0).expect("10 s clean motion");
-    let last = run_cycles(&mut c, 2000, 0.5).expect("clean motion");
+    let (emu, mut c, last) = retry_on_host_pause(&format!("{expected:?} clean loop"), || {
+        let emu = emulator(AcceptVersion::Any, FaultConfig::default());
+        let mut c = Client::connect(&emu.addr.to_string(), config(version)).expect("connects");
+        assert_eq!(c.version(), expected);
+        assert_eq!(c.urdf().is_some(), expected == Version::V10);
+        if let Some(u) = c.urdf() {
+            assert!(u.contains("panda_joint7") && u.contains("position_based_velocity_limits"));
+        }
+        let s = c.read_once().expect("state");
+        assert!((s.o_ddp_o[2] + 9.81).abs() < 1e-5 && s.o_ddp_o[0] == 0.0 && s.o_ddp_o[1] == 0.0);
+        assert_eq!(s.robot_mode, RobotMode::Idle);
+        c.set_joint_impedance([3000.0, 3000.0, 3000.0, 2500.0, 2500.0, 2000.0, 2000.0])
+            .expect("setter");
+        c.set_cartesian_impedance([3000.0, 3000.0, 3000.0, 300.0, 300.0, 300.0])
+            .expect("setter");
+        // 10 s at 1 kHz of zero torque (the arm rests under the robot's own compensation),
+        // then 2 s commanding 0.5 Nm on joint 1: the rate limit and the filter shape the step,
+        // the robot echoes it in tau_J_d.
+        let r = run_cycles(&mut c, LOOP_CYCLES, 0.0).and_then(|_| run_cycles(&mut c, 2000, 0.5));
+        (emu, c, r)
+    });
     assert!((last - 0.5).abs() < 1e-3, "tau_J_d echo {last}");
     let st = c.stats().clone();
     assert_eq!(st.states_lost, 0, "{st:?}");
@@ -101,6 +114,12 @@ fn clean_loop(version: VersionChoice, expected: Version) {
         2
     );
     eprintln!(
+        "{expected:?}: emulator tick lateness max {} us",
+        stats
+            .tick_lateness_max_us
+            .load(std::sync::atomic::Ordering::Relaxed)
+    );
+    eprintln!(
         "{expected:?}: robot-side round trip p50 {} us, p99 {} us; client recv->send p50 {} us, p99 {} us, max {} us; late {}; emulator missed {}",
         stats.rtt_percentile_us(0.5),
         stats.rtt_percentile_us(0.99),
@@ -112,6 +131,49 @@ fn clean_loop(version: VersionChoice, expected: Version) {
             .commands_missed
             .load(std::sync::atomic::Ordering::Relaxed)
     );
+}
+
+/// A pause this long (ms) of the emulator's own ticks, or between two states the client
+/// received, means the host paused a thread (a vCPU of this VM stolen, seen in a cold CI run):
+/// the robot's clock is wall time, so the unanswered milliseconds count as missed commands.
+const HOST_PAUSE_MS: f64 = 10.0;
+
+/// Runs `once` (a fresh emulator and client each time) up to three times. It runs again,
+/// loudly ("HOST STALL"), only when the motion was aborted by the communication reflex while
+/// the host paused the emulator's ticks or the client's loop for at least [`HOST_PAUSE_MS`];
+/// any other error, or a third such abort, fails the test.
+fn retry_on_host_pause<T>(
+    what: &str,
+    mut once: impl FnMut() -> (EmulatorHandle, Client, Result<T, ClientError>),
+) -> (EmulatorHandle, Client, T) {
+    for attempt in 1..=3 {
+        LONGEST_STATE_GAP.with(|g| g.set(Duration::ZERO));
+        let (emu, c, r) = once();
+        let e = match r {
+            Ok(v) => return (emu, c, v),
+            Err(e) => e,
+        };
+        let emulator_ms = emu
+            .stats
+            .tick_lateness_max_us
+            .load(std::sync::atomic::Ordering::Relaxed) as f64
+            / 1e3;
+        let client_ms = LONGEST_STATE_GAP.with(|g| g.get()).as_secs_f64() * 1e3;
+        let communication = matches!(&e, ClientError::MotionAborted { errors, .. }
+            if errors.iter().any(|n| n == "communication_constraints_violation"));
+        let paused = emulator_ms.max(client_ms) >= HOST_PAUSE_MS;
+        assert!(
+            communication && paused && attempt < 3,
+            "{what}: {e} (attempt {attempt}; emulator tick late by {emulator_ms:.1} ms at most, \
+             longest wait between states {client_ms:.1} ms)"
+        );
+        println!(
+            "HOST STALL: {what}: {e}; emulator tick late by {emulator_ms:.1} ms, longest wait \
+             between states {client_ms:.1} ms; attempt {} of 3",
+            attempt + 1
+        );
+    }
+    unreachable!("the loop returns or asserts")
 }
 
 /// Cycles of the long loops: 10 s at 1 kHz (issue 3, interop e).
@@ -140,16 +202,20 @@ fn dropped_states_are_counted_the_same_on_both_sides_v10() {
 /// 10 s at 1 kHz with 5 % of the robot's states dropped by the emulator's fault injection.
 fn lossy_loop(version: VersionChoice) {
     realtime_threads();
-    let emu = emulator(
-        AcceptVersion::Any,
-        FaultConfig {
-            seed: 42,
-            drop_rate: 0.05,
-            ..FaultConfig::default()
-        },
-    );
-    let mut c = Client::connect(&emu.addr.to_string(), config(version)).unwrap();
-    run_cycles(&mut c, LOOP_CYCLES, 0.0).expect("5 % loss does not abort");
+    let (emu, c, ()) = retry_on_host_pause(&format!("{version:?} 5 % loss loop"), || {
+        let emu = emulator(
+            AcceptVersion::Any,
+            FaultConfig {
+                seed: 42,
+                drop_rate: 0.05,
+                ..FaultConfig::default()
+            },
+        );
+        let mut c = Client::connect(&emu.addr.to_string(), config(version)).unwrap();
+        // 5 % loss alone does not abort.
+        let r = run_cycles(&mut c, LOOP_CYCLES, 0.0).map(|_| ());
+        (emu, c, r)
+    });
     let st = c.stats().clone();
     let dropped = emu.stats.dropped_between(st.first_id, st.last_id);
     let missed = emu
@@ -164,6 +230,48 @@ fn lossy_loop(version: VersionChoice) {
     assert_eq!(st.states_lost, dropped);
     // Every dropped state is a cycle without a command on the robot's side.
     assert!(missed >= dropped);
+}
+
+extern "C" fn ignore_signal(_: libc::c_int) {}
+
+/// Signals delivered to the control thread (Ctrl-C's handler, a profiler, a debugger) interrupt
+/// its blocking socket calls with EINTR, even under SA_RESTART on sockets with a timeout
+/// (socket(7)): the client calls again and the motion goes on.
+#[test]
+fn signals_interrupting_the_loop_do_not_break_it() {
+    // SAFETY: installs a handler that does nothing, for SIGUSR1 only, with a zeroed mask.
+    unsafe {
+        let mut sa: libc::sigaction = std::mem::zeroed();
+        sa.sa_sigaction = ignore_signal as *const () as libc::sighandler_t;
+        sa.sa_flags = libc::SA_RESTART;
+        assert_eq!(libc::sigaction(libc::SIGUSR1, &sa, std::ptr::null_mut()), 0);
+    }
+    let emu = emulator(AcceptVersion::Any, FaultConfig::default());
+    let mut c = Client::connect(&emu.addr.to_string(), config(VersionChoice::V5)).unwrap();
+    // SAFETY: pthread_self has no preconditions.
+    let me = unsafe { libc::pthread_self() } as usize;
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let sent = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut sent = 0u32;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                // SAFETY: `me` is this test's thread, alive until `stop` is set and joined.
+                if unsafe { libc::pthread_kill(me as libc::pthread_t, libc::SIGUSR1) } == 0 {
+                    sent += 1;
+                }
+                std::thread::sleep(Duration::from_micros(2300));
+            }
+            sent
+        })
+    };
+    let r = run_cycles(&mut c, 2000, 0.0);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = sent.join().unwrap();
+    println!("{sent} signals during 2000 cycles: {r:?}");
+    r.expect("the loop survives the signals");
+    assert!(sent > 300, "only {sent} signals sent");
+    assert_eq!(c.stats().states_lost, 0);
 }
 
 #[test]

@@ -429,6 +429,9 @@ impl Client {
                 {
                     return Err(ClientError::Timeout(what));
                 }
+                // A signal interrupted the read (SO_RCVTIMEO sockets return EINTR even
+                // under SA_RESTART): read again.
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
                 Err(e) => return Err(e.into()),
             };
             pending.extend_from_slice(buf.get(..n).unwrap_or(&[]));
@@ -579,7 +582,14 @@ impl Client {
                         Ok(None)
                     };
                 }
-                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => continue,
+                // ICMP port unreachable from an earlier peer, or a signal (Ctrl-C, a
+                // debugger) interrupting the wait (EINTR even under SA_RESTART, socket(7)).
+                Err(e)
+                    if e.kind() == std::io::ErrorKind::ConnectionRefused
+                        || e.kind() == std::io::ErrorKind::Interrupted =>
+                {
+                    continue;
+                }
                 Err(e) => return Err(e.into()),
             }
         }
@@ -821,7 +831,12 @@ impl TorqueControl<'_> {
         }
         let n = cmd.encode_into(self.client.version, &mut self.client.tx)?;
         let datagram = self.client.tx.get(..n).unwrap_or(&[]);
-        self.client.udp.send(datagram)?;
+        // A signal delivered to this thread (Ctrl-C, a debugger) interrupts the syscall: resend.
+        while let Err(e) = self.client.udp.send(datagram) {
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(e.into());
+            }
+        }
         tap_frame(
             self.client.tap.as_ref(),
             TapDirection::Tx,

@@ -149,6 +149,9 @@ pub struct EmulatorStats {
     pub reflexes: AtomicU64,
     /// Ticks that woke more than half a period late (the schedule was re-anchored).
     pub ticks_late: AtomicU64,
+    /// The latest any tick woke after its deadline, µs: a pause of the whole host (the robot's
+    /// clock is wall time here) shows as a late tick of the emulator itself.
+    pub tick_lateness_max_us: AtomicU64,
     /// Robot-side round trip (state sent → its command received), 10 µs bins.
     pub rtt_hist: RttHistogram,
     /// message_ids of dropped state datagrams (first 100 000).
@@ -788,6 +791,10 @@ fn rt_loop(
             wait_readable(&udp, deadline - now);
         }
         let now = Instant::now();
+        stats.tick_lateness_max_us.fetch_max(
+            now.saturating_duration_since(deadline).as_micros() as u64,
+            Ordering::Relaxed,
+        );
         if now - deadline > period / 2 {
             // Woken too late (host jitter): re-anchor the schedule instead of running ticks
             // back to back, which would leave the client no time to answer.
