@@ -189,6 +189,8 @@ impl TransportLoop {
                 q: Joints::from(rb.value.q),
                 dq: Joints::from(rb.value.dq),
                 wrench: ft.value.wrench,
+                // The sample's own time, as the capture rebuilds it (monotonic_ns − age).
+                wrench_stamp: netft_age.map(|a| start.saturating_sub(a) as f64 * 1e-9),
             })
         });
         let command: Option<[f64; 7]> = output.map(|o| o.dq_command.into());
