@@ -21,7 +21,9 @@ cargo build --release -p bridge
 bridge=target/release/bridge
 
 set +e
-"$bridge" demo transport --experiment "$experiment" --seconds "$seconds" --out "$out"
+# Input budgets of 250 ms for a shared machine (README); an RT robot PC keeps the shipped ones.
+"$bridge" demo transport --experiment "$experiment" --seconds "$seconds" --out "$out" \
+  --input-budget-ms "${HRC_DEMO_INPUT_BUDGET_MS:-250}"
 rc=$?
 set -e
 capture="$out/transport-exp$experiment.mcap"

@@ -405,10 +405,46 @@ pub struct DemoReport {
     pub plots: Vec<PathBuf>,
 }
 
+/// The shipped input budget (ms; `safety.netft_max_age_ms`): inputs older than this in a run
+/// mean the host paused the I/O threads.
+pub const SHIPPED_INPUT_BUDGET_MS: f64 = 50.0;
+
+/// Why a nominal run (no injected fault: the emulators never go quiet) was not nominal on this
+/// host, if that is why it failed: it was stopped on a stale input, or it missed an outcome
+/// after its RT loop missed periods or an input it used aged beyond
+/// [`SHIPPED_INPUT_BUDGET_MS`] (the controller then acted on samples that old). `None` for a
+/// passed run and for a run that missed an outcome on time.
+pub fn host_pause(report: &DemoReport) -> Option<String> {
+    let t = &report.timing;
+    let late = format!(
+        "the RT loop woke up to {:.1} ms late and missed {} periods, inputs up to {:.1} ms old",
+        t.lateness.max_us / 1e3,
+        t.missed_periods,
+        t.input_age.max_us / 1e3
+    );
+    if report.stop_reason.contains("stale_input") {
+        Some(format!(
+            "stopped on a stale input ({}); {late}",
+            report.stop_reason
+        ))
+    } else if report.passed() {
+        None
+    } else if t.missed_periods > 0 || t.input_age.max_us > SHIPPED_INPUT_BUDGET_MS * 1e3 {
+        Some(format!("outcomes missed while {late}"))
+    } else {
+        None
+    }
+}
+
 impl DemoReport {
     /// Every outcome met.
     pub fn passed(&self) -> bool {
         !self.outcomes.is_empty() && self.outcomes.iter().all(|o| o.pass)
+    }
+
+    /// [`host_pause`] of this run.
+    pub fn host_pause(&self) -> Option<String> {
+        host_pause(self)
     }
 
     /// The summary table.
@@ -1001,5 +1037,66 @@ mod tests {
         assert_eq!(lines[0], "  outcome        measured  bound   paper  result");
         assert_eq!(lines[1], "  roll           0.5°      ≤ 1°    0.2°   ok");
         assert_eq!(lines[2], "  pitch in band  0.5°      ≤ 1°    0.2°   FAILED");
+    }
+
+    #[test]
+    fn a_stale_input_stop_or_a_miss_after_a_pause_is_a_host_pause_a_miss_on_time_is_not() {
+        let p = |max_us| crate::rt::Percentiles {
+            p50_us: 50.0,
+            p99_us: 200.0,
+            p999_us: max_us,
+            max_us,
+        };
+        let report = |stop: &str, pass: bool, missed_periods, late_us, age_us| DemoReport {
+            experiment: 1,
+            figures: TransportFigures::default(),
+            outcomes: vec![Outcome {
+                name: "pitch in its ±1° band".into(),
+                measured: "1.3°".into(),
+                bound: "≤ 1.2°".into(),
+                paper: "≈ 0.2°".into(),
+                pass,
+            }],
+            stop_reason: stop.into(),
+            run_summary: String::new(),
+            timing: crate::rt::LoopSummary {
+                cycles: 5953,
+                deadline_misses: 0,
+                missed_periods,
+                lateness: p(late_us),
+                compute: p(90.0),
+                input_age: p(age_us),
+            },
+            capture: PathBuf::new(),
+            plots: vec![],
+        };
+        let stale = "RobotState is 92.5 ms old (budget 60.0 ms) (stale_input)";
+        let end = "end of run (end_of_run)";
+        // As in a demo run on this VM: the loop woke 55.8 ms late and missed 2 periods.
+        let why = report(stale, false, 2, 55_800.0, 92_500.0)
+            .host_pause()
+            .expect("a host pause");
+        assert!(
+            why.contains("55.8 ms") && why.contains("2 periods"),
+            "{why}"
+        );
+        assert!(
+            report(stale, false, 0, 300.0, 59_000.0)
+                .host_pause()
+                .is_some()
+        );
+        assert_eq!(report(end, true, 3, 60_000.0, 90_000.0).host_pause(), None);
+        assert!(
+            report(end, false, 1, 25_000.0, 30_000.0)
+                .host_pause()
+                .is_some()
+        );
+        assert!(
+            report(end, false, 0, 900.0, 72_000.0)
+                .host_pause()
+                .is_some()
+        );
+        // Missed on time, inputs fresh: the controller's own miss.
+        assert_eq!(report(end, false, 0, 900.0, 30_000.0).host_pause(), None);
     }
 }

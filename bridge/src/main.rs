@@ -151,6 +151,12 @@ enum DemoScenario {
         /// configuration's 50/60 ms (a shared VM that stalls threads needs more).
         #[arg(long)]
         input_budget_ms: Option<f64>,
+        /// Runs at most this many times: a run that failed because this host paused the
+        /// bridge (stopped on a stale input, or missed an outcome after its RT loop missed
+        /// periods or its inputs aged beyond 50 ms) is run again, loudly; its capture is kept
+        /// as `NAME.attemptN.mcap`.
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=10))]
+        attempts: u32,
         /// Print the report as JSON after the table.
         #[arg(long)]
         json: bool,
@@ -302,10 +308,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     seed,
                     netft_can,
                     input_budget_ms,
+                    attempts,
                     json,
                 },
         } => {
-            let report = bridge::demo::transport(&bridge::demo::DemoOptions {
+            let options = bridge::demo::DemoOptions {
                 experiment,
                 config,
                 seconds,
@@ -315,12 +322,31 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 stale_budget_ms: input_budget_ms,
                 plot: Some(plot_into_figures),
                 ..bridge::demo::DemoOptions::default()
-            })?;
-            print_demo(
-                &report.run_summary,
-                &report.table(),
-                json.then_some(&report),
-            )?;
+            };
+            let mut attempt = 1;
+            let report = loop {
+                let report = bridge::demo::transport(&options)?;
+                print_demo(
+                    &report.run_summary,
+                    &report.table(),
+                    json.then_some(&report),
+                )?;
+                let Some(why) = report.host_pause().filter(|_| attempt < attempts) else {
+                    break report;
+                };
+                let kept = report
+                    .capture
+                    .with_extension(format!("attempt{attempt}.mcap"));
+                std::fs::rename(&report.capture, &kept)?;
+                eprintln!(
+                    "HOST STALL: attempt {attempt} of {attempts} failed because this host paused \
+                     the bridge: {why}. Its capture is {}. Running the experiment again \
+                     (--attempts 1 stops at the first run; docs/operations.md tells how to give \
+                     the RT loop a core of its own).",
+                    kept.display()
+                );
+                attempt += 1;
+            };
             Ok(if report.passed() {
                 ExitCode::SUCCESS
             } else {

@@ -239,9 +239,7 @@ pub fn replay_bytes(bytes: &[u8]) -> Result<ReplayReport> {
                     c.wrench.len()
                 )
             })?,
-            // As the run computed it (an age of u64::MAX: no sample, the controller did not run).
-            wrench_stamp: (c.netft_age_ns != u64::MAX)
-                .then(|| c.monotonic_ns.saturating_sub(c.netft_age_ns) as f64 * 1e-9),
+            wrench_seq: Some(c.netft_seq),
         };
         let recorded_dq = joints("dq_command", c.cycle, &c.dq_command)?;
         let recorded_ddq = joints("ddq_command", c.cycle, &c.ddq_command)?;

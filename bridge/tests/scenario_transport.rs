@@ -28,10 +28,6 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// beyond the shipped 50 ms (F/T) / 60 ms (robot state); the stall test checks those.
 const NOMINAL_STALE_BUDGET_MS: f64 = 250.0;
 
-/// The shipped F/T budget (`safety.netft_max_age_ms`): inputs older than this in a nominal run
-/// mean the host paused the I/O threads.
-const SHIPPED_STALE_BUDGET_MS: f64 = 50.0;
-
 fn run(name: &str, opts: DemoOptions) -> DemoReport {
     let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     let out = std::env::temp_dir().join(format!("bridge-scenario-{name}-{}", std::process::id()));
@@ -51,7 +47,7 @@ fn run(name: &str, opts: DemoOptions) -> DemoReport {
     };
     let mut report = once();
     for attempt in 2..=3 {
-        let Some(stall) = host_stall(&report) else {
+        let Some(stall) = report.host_pause() else {
             break;
         };
         if opts.fault.is_some() {
@@ -61,34 +57,6 @@ fn run(name: &str, opts: DemoOptions) -> DemoReport {
         report = once();
     }
     report
-}
-
-/// Why a nominal run that missed an outcome was not nominal on this host, if it was not: it
-/// was stopped on a stale input, its RT loop missed periods, or an input it used aged beyond
-/// the shipped budgets (the controller then acted on samples up to that old).
-fn host_stall(report: &DemoReport) -> Option<String> {
-    let t = &report.timing;
-    if report.stop_reason.contains("stale_input") {
-        Some(format!(
-            "stopped on a stale input without an injected fault ({})",
-            report.stop_reason
-        ))
-    } else if report.passed() {
-        None
-    } else if t.missed_periods > 0 {
-        Some(format!(
-            "outcomes missed while the RT loop missed {} periods (max wake-up {:.1} ms)",
-            t.missed_periods,
-            t.lateness.max_us / 1e3
-        ))
-    } else if t.input_age.max_us > SHIPPED_STALE_BUDGET_MS * 1e3 {
-        Some(format!(
-            "outcomes missed after the inputs paused for {:.1} ms (shipped budget {SHIPPED_STALE_BUDGET_MS} ms)",
-            t.input_age.max_us / 1e3
-        ))
-    } else {
-        None
-    }
 }
 
 #[test]

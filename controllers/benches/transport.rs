@@ -16,7 +16,7 @@ fn bench_transport(c: &mut Criterion) {
         q: q0,
         dq: Joints::from([0.01, -0.02, 0.03, 0.01, -0.01, 0.02, 0.01]),
         wrench: [3.0, -2.0, 0.5, 0.0, 0.0, 0.3],
-        wrench_stamp: None,
+        wrench_seq: None,
     };
     let idle = TransportInput {
         wrench: [0.1, 0.0, 0.0, 0.0, 0.0, 0.0],

@@ -236,11 +236,11 @@ pub struct TransportInput {
     pub dq: Joints,
     /// Wrist wrench `[Fx Fy Fz Tx Ty Tz]` in the sensor frame (N, N·m), filtered by the sensor.
     pub wrench: [f64; 6],
-    /// When `wrench` was sampled (s, any monotonic clock), if known. Ḟ (line 4) is then taken
-    /// over the time between the samples, not between the steps: after an input pause a stale
-    /// sample followed by a fresh one is one difference over their own interval, and a step
-    /// that sees the same sample again keeps the last Ḟ. `None`: over `dt`.
-    pub wrench_stamp: Option<f64>,
+    /// Which sample `wrench` is (any counter that changes with every new sample), if known. A
+    /// step that sees the same sample again keeps the last Ḟ (line 4), and the next new sample's
+    /// difference is divided by the time since the last new one: after an input pause, one
+    /// difference over the whole pause instead of over one period. `None`: every step is new.
+    pub wrench_seq: Option<u64>,
 }
 
 /// Internal signals of one step (what the paper plots in figs. 9–14).
@@ -304,10 +304,12 @@ pub struct TransportController<K: ArmKinematics = SawyerKinematics> {
     w2bar: [AdaptiveGain; 2],
     /// `q̇_{c,prev}` (None before the first step: start from the measured `q̇`).
     dq_command_prev: Option<Joints>,
-    /// `F_prev` and its sample stamp (None before the first step: `Ḟ = 0`).
-    force_prev: Option<(SVector<f64, 6>, Option<f64>)>,
+    /// `F_prev` and its sample's sequence number (None before the first step: `Ḟ = 0`).
+    force_prev: Option<(SVector<f64, 6>, Option<u64>)>,
     /// The last `Ḟ`, kept while the same sample is seen again.
     force_rate_prev: SVector<f64, 6>,
+    /// Time since the step that took `F_prev` (s), over steps that saw it again.
+    since_force_prev: f64,
 }
 
 impl TransportController<SawyerKinematics> {
@@ -316,9 +318,6 @@ impl TransportController<SawyerKinematics> {
         Self::with_kinematics(params, SawyerKinematics)
     }
 }
-
-/// Two wrench stamps closer than this (s) are the same sample (Ḟ is not re-estimated).
-const MIN_SAMPLE_INTERVAL: f64 = 1e-6;
 
 /// Wraps an angle difference into `(−π, π]` (roll is near ±180°).
 fn wrap_angle(x: f64) -> f64 {
@@ -360,6 +359,7 @@ impl<K: ArmKinematics> TransportController<K> {
             dq_command_prev: None,
             force_prev: None,
             force_rate_prev: SVector::<f64, 6>::zeros(),
+            since_force_prev: 0.0,
         }
     }
 
@@ -393,7 +393,7 @@ impl<K: ArmKinematics> TransportController<K> {
         // one nominal period T_s. After missed periods the robot held its last command; a longer
         // step would multiply Level 3's switching term (eq. 42) into a jump of the velocity
         // command (seen: 0.16 s after a host stall → 1.9 rad/s on joint 2). Ḟ uses the
-        // time between the wrench samples (line 4).
+        // time since the last new wrench sample (line 4).
         let ts_step = ts.min(p.ts);
 
         // Line 1: [q, q̇, F] = GetRobotStateAndForce (F in tool axes, paper B's sign).
@@ -433,17 +433,13 @@ impl<K: ArmKinematics> TransportController<K> {
         let p_dot = j * dq;
 
         // Line 4: Ḟ = (F − F_prev) / T_s (backward Euler; 0 on the first step), T_s being the
-        // time between the two samples when they carry stamps.
-        let stamp = input.wrench_stamp.filter(|t| t.is_finite());
+        // time since F_prev's sample was new; the same sample again keeps the last Ḟ.
+        let seq = input.wrench_seq;
+        let same_sample =
+            matches!(self.force_prev, Some((_, prev)) if seq.is_some() && seq == prev);
         let force_rate = match self.force_prev {
-            Some((prev, prev_stamp)) => match (stamp, prev_stamp) {
-                // The same sample again (or a clock step back): no new difference.
-                (Some(t), Some(t_prev)) if t - t_prev <= MIN_SAMPLE_INTERVAL => {
-                    self.force_rate_prev
-                }
-                (Some(t), Some(t_prev)) => (force - prev) / (t - t_prev),
-                _ => (force - prev) / ts,
-            },
+            Some(_) if same_sample => self.force_rate_prev,
+            Some((prev, _)) => (force - prev) / (self.since_force_prev + ts),
             None => SVector::<f64, 6>::zeros(),
         };
 
@@ -537,7 +533,12 @@ impl<K: ArmKinematics> TransportController<K> {
         // Line 25 (SendToJointControllers) is the caller's: it sends `dq_command`.
         // Line 26: keep q̇_c and F for the next period (φ_prev and W_prev live in the gains).
         self.dq_command_prev = Some(dq_command);
-        self.force_prev = Some((force, stamp));
+        if same_sample {
+            self.since_force_prev += ts;
+        } else {
+            self.force_prev = Some((force, seq));
+            self.since_force_prev = 0.0;
+        }
         self.force_rate_prev = force_rate;
 
         let level_ddq = [

@@ -18,7 +18,7 @@ fn input(q: Joints, dq: Joints, wrench: [f64; 6]) -> TransportInput {
         q,
         dq,
         wrench,
-        wrench_stamp: None,
+        wrench_seq: None,
     }
 }
 
@@ -409,25 +409,28 @@ fn a_step_after_missed_periods_changes_the_command_by_one_nominal_step_at_most()
 }
 
 #[test]
-fn force_rate_is_taken_between_the_wrench_samples_not_between_the_steps() {
-    // Line 4 with stamped samples: the I/O paused, so step 2 sees step 1's sample again and
-    // step 3 a sample 40 ms newer. Ḟ is held on the repeat and is ΔF / 40 ms on the fresh one
-    // (over the 20 ms step it would be twice as large: the spike seen after a 72 ms pause).
+fn force_rate_after_an_input_pause_is_over_the_time_since_the_last_new_sample() {
+    // Line 4 with numbered samples: the I/O paused, so step 2 sees step 1's sample again and
+    // step 3 a new one. Ḟ is held on the repeat and is ΔF over the two periods since step 1's
+    // sample on the new one (over one period it would be twice as large: the spike seen
+    // after a 72 ms pause).
     let p = TransportParams::default();
     let mut c = TransportController::new(p);
     let (q, dq) = (q0(), Joints::zeros());
-    let stamped = |wrench, stamp| TransportInput {
-        wrench_stamp: Some(stamp),
+    let numbered = |wrench, seq| TransportInput {
+        wrench_seq: Some(seq),
         ..input(q, dq, wrench)
     };
     let w0 = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
     let w1 = [0.5, 1.5, -0.5, 0.0, 0.0, 0.1];
     let w2 = [1.0, 2.5, -1.0, 0.0, 0.0, 0.2];
-    let s0 = c.step(&stamped(w0, 10.00)).diagnostics;
-    let s1 = c.step(&stamped(w1, 10.02)).diagnostics;
-    let s2 = c.step(&stamped(w1, 10.02)).diagnostics;
-    let s3 = c.step(&stamped(w2, 10.06)).diagnostics;
-    let s4 = c.step(&stamped(w2, 10.06)).diagnostics;
+    let w3 = [1.2, 2.7, -1.1, 0.0, 0.0, 0.2];
+    let s0 = c.step(&numbered(w0, 20)).diagnostics;
+    let s1 = c.step(&numbered(w1, 40)).diagnostics;
+    let s2 = c.step(&numbered(w1, 40)).diagnostics;
+    let s3 = c.step(&numbered(w2, 81)).diagnostics;
+    let s4 = c.step(&numbered(w2, 81)).diagnostics;
+    let s5 = c.step(&numbered(w3, 82)).diagnostics;
     let rate = |a: &[f64; 6], b: &[f64; 6], dt: f64| -> Vec<f64> {
         (0..6).map(|i| (b[i] - a[i]) / dt).collect()
     };
@@ -435,14 +438,16 @@ fn force_rate_is_taken_between_the_wrench_samples_not_between_the_steps() {
     assert!(close(&s1.force_rate, &rate(&s0.force, &s1.force, 0.02)));
     assert_eq!(s2.force_rate, s1.force_rate, "the same sample keeps Ḟ");
     assert!(
-        close(&s3.force_rate, &rate(&s2.force, &s3.force, 0.04)),
-        "Ḟ over the 40 ms between samples: {:?}",
+        close(&s3.force_rate, &rate(&s1.force, &s3.force, 0.04)),
+        "Ḟ over the 40 ms since the last new sample: {:?}",
         s3.force_rate
     );
     assert!(s3.force_rate.iter().any(|v| v.abs() > 1.0));
     assert_eq!(s4.force_rate, s3.force_rate);
-    // Unstamped, Ḟ is over the step's dt as before.
+    assert!(close(&s5.force_rate, &rate(&s3.force, &s5.force, 0.04)));
+    // Unnumbered, every step is a new sample: Ḟ over the step's dt as before.
     let mut u = TransportController::new(p);
+    u.step(&input(q, dq, w1));
     u.step(&input(q, dq, w1));
     let d = u.step(&input(q, dq, w2)).diagnostics;
     assert!(close(&d.force_rate, &rate(&s1.force, &s3.force, 0.02)));

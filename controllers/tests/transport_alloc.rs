@@ -34,7 +34,7 @@ fn transport_step_does_not_allocate() {
                 0.0,
                 0.4 * t.cos(),
             ],
-            wrench_stamp: Some(t),
+            wrench_seq: Some(k),
         };
         let out = assert_no_alloc(|| c.step(std::hint::black_box(&input)));
         dq = out.dq_command;

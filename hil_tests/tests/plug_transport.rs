@@ -53,7 +53,7 @@ fn the_transport_controller_follows_the_guiding_hand_offline() {
             q: *s.q(),
             dq: *s.dq(),
             wrench: [w[0], w[1], w[2], w[3], w[4], w[5]],
-            wrench_stamp: Some(s.time()),
+            wrench_seq: None,
         });
         let d = out.diagnostics;
         max_dev = max_dev

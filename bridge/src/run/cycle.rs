@@ -189,8 +189,8 @@ impl TransportLoop {
                 q: Joints::from(rb.value.q),
                 dq: Joints::from(rb.value.dq),
                 wrench: ft.value.wrench,
-                // The sample's own time, as the capture rebuilds it (monotonic_ns − age).
-                wrench_stamp: netft_age.map(|a| start.saturating_sub(a) as f64 * 1e-9),
+                // Which F/T sample this is (the slot's publish count, recorded as netft_seq).
+                wrench_seq: Some(ft.seq),
             })
         });
         let command: Option<[f64; 7]> = output.map(|o| o.dq_command.into());
