@@ -15,6 +15,11 @@
 
 use std::sync::Mutex;
 
+#[path = "common/out_dir.rs"]
+mod out_dir;
+
+use out_dir::OutDir;
+
 use bridge::demo_handover::{HandoverDemoOptions, HandoverDemoReport, HandoverFault, handover};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -49,9 +54,11 @@ fn longest_state_gap_ms(path: &std::path::Path, whole_run: bool) -> f64 {
     worst as f64 / 1e6
 }
 
-fn run(name: &str, opts: HandoverDemoOptions) -> HandoverDemoReport {
+/// Runs the scenario; the output directory goes with the report (removed if the test passes).
+fn run(name: &str, opts: HandoverDemoOptions) -> (HandoverDemoReport, OutDir) {
     let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
-    let out = std::env::temp_dir().join(format!("bridge-handover-{name}-{}", std::process::id()));
+    let dir = OutDir::new(&format!("bridge-handover-{name}"));
+    let out = dir.path().to_path_buf();
     let once = || {
         let report = handover(&HandoverDemoOptions {
             out: out.clone(),
@@ -73,7 +80,7 @@ fn run(name: &str, opts: HandoverDemoOptions) -> HandoverDemoReport {
             // world lose that time too): once more, at most three attempts, loudly.
             let gap = longest_state_gap_ms(&report.capture, true);
             if report.passed() || opts.fault.is_some() || gap < 50.0 || attempt == 3 {
-                return report;
+                return (report, dir);
             }
             println!(
                 "HOST STALL: outcomes missed in a run paused {gap:.1} ms by the host; running once more"
@@ -97,7 +104,7 @@ fn assert_passed(report: &HandoverDemoReport) {
 
 #[test]
 fn four_objects_from_10_g_to_1_5_kg_are_handed_over_placed_and_returned() {
-    let r = run("nominal", HandoverDemoOptions::default());
+    let (r, _out) = run("nominal", HandoverDemoOptions::default());
     assert_passed(&r);
     let f = &r.figures;
     assert_eq!(f.objects.len(), 4);
@@ -121,7 +128,7 @@ fn four_objects_from_10_g_to_1_5_kg_are_handed_over_placed_and_returned() {
 
 #[test]
 fn five_percent_random_fci_packet_loss_still_completes_the_handover() {
-    let r = run(
+    let (r, _out) = run(
         "loss",
         HandoverDemoOptions {
             objects: 1,
@@ -153,7 +160,7 @@ fn five_percent_random_fci_packet_loss_still_completes_the_handover() {
 /// station's handshake and join, 20 calibration samples), so the stop age is 3 s here.
 #[test]
 fn the_imu_port_disappears_and_comes_back_the_handover_holds_then_resumes() {
-    let r = run(
+    let (r, _out) = run(
         "unplug",
         HandoverDemoOptions {
             objects: 1,
@@ -187,7 +194,7 @@ fn the_imu_port_disappears_and_comes_back_the_handover_holds_then_resumes() {
 /// (its link counters in the run report), and the handover completes.
 #[test]
 fn garbage_on_the_serial_line_is_resynchronised_and_counted() {
-    let r = run(
+    let (r, _out) = run(
         "garbage",
         HandoverDemoOptions {
             objects: 1,

@@ -15,6 +15,11 @@
 
 use std::sync::Mutex;
 
+#[path = "common/out_dir.rs"]
+mod out_dir;
+
+use out_dir::OutDir;
+
 #[path = "common/transport_outcomes.rs"]
 mod transport_outcomes;
 
@@ -28,9 +33,11 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// beyond the shipped 50 ms (F/T) / 60 ms (robot state); the stall test checks those.
 const NOMINAL_STALE_BUDGET_MS: f64 = 250.0;
 
-fn run(name: &str, opts: DemoOptions) -> DemoReport {
+/// Runs the scenario; the output directory goes with the report (removed if the test passes).
+fn run(name: &str, opts: DemoOptions) -> (DemoReport, OutDir) {
     let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
-    let out = std::env::temp_dir().join(format!("bridge-scenario-{name}-{}", std::process::id()));
+    let dir = OutDir::new(&format!("bridge-scenario-{name}"));
+    let out = dir.path().to_path_buf();
     // Nominal runs: input budgets of 250 ms (see the module docs); the stall test keeps 50 ms.
     let stale_budget_ms = opts.fault.is_none().then_some(NOMINAL_STALE_BUDGET_MS);
     let once = || {
@@ -56,12 +63,12 @@ fn run(name: &str, opts: DemoOptions) -> DemoReport {
         println!("HOST STALL: {stall}; attempt {attempt} of 3");
         report = once();
     }
-    report
+    (report, dir)
 }
 
 #[test]
 fn experiment_1_roll_pitch_held_while_the_operator_guides_the_tool_for_120_s() {
-    let r = run(
+    let (r, _out) = run(
         "exp1",
         DemoOptions {
             experiment: 1,
@@ -78,7 +85,7 @@ fn experiment_1_roll_pitch_held_while_the_operator_guides_the_tool_for_120_s() {
 
 #[test]
 fn experiment_2_roll_210_pitch_0_yaw_0_held_on_a_60_s_path() {
-    let r = run(
+    let (r, _out) = run(
         "exp2",
         DemoOptions {
             experiment: 2,
@@ -93,7 +100,7 @@ fn experiment_2_roll_210_pitch_0_yaw_0_held_on_a_60_s_path() {
 
 #[test]
 fn the_ft_stream_stopping_mid_run_safe_stops_the_sawyer_within_budget() {
-    let r = run(
+    let (r, _out) = run(
         "stall",
         DemoOptions {
             experiment: 1,
