@@ -230,9 +230,9 @@ async fn a_late_reply_does_not_leave_later_samples_behind() {
     let stats = driver.stats();
     // Against the driver's own request count (the device answers request k with Fx = k): in
     // the TCG VM the samples often stay one request behind to the end (12 of 14 runs in
-    // session 6 at 500 Hz), which the check above, against the device's count, cannot see; printed, not asserted
-    // (docs/netft.md, "Late replies"). Whether the late frames were discarded depends on that
-    // interleaving too (0 in one CI run), so it is printed as well.
+    // session 6 at 500 Hz), which the check above, against the device's count, cannot see;
+    // printed, not asserted (docs/netft.md, "Late replies: open"). Whether the late frames
+    // were discarded depends on that interleaving too (0 in one CI run): printed as well.
     let in_step: Vec<_> = fresh
         .iter()
         .enumerate()
