@@ -116,6 +116,11 @@ pub struct TransportLoop {
     prev_deadline_ns: Option<u64>,
     end_of_run_ns: Option<u64>,
     stop_reason: Option<StopReason>,
+    /// The robot sample and the command of the last controller step: a cycle that finds the
+    /// same joint state again holds that command instead of integrating on it twice.
+    last_step: Option<(u64, [f64; 7])>,
+    /// Cycles that held the last command on a repeated joint state.
+    held_cycles: u64,
 }
 
 impl TransportLoop {
@@ -135,7 +140,15 @@ impl TransportLoop {
             prev_deadline_ns: None,
             end_of_run_ns,
             stop_reason: None,
+            last_step: None,
+            held_cycles: 0,
         }
+    }
+
+    /// Cycles that held the last command because the joint state had not changed since the
+    /// last controller step (the I/O threads paused).
+    pub fn held_cycles(&self) -> u64 {
+        self.held_cycles
     }
 
     /// Cycles run so far.
@@ -165,11 +178,11 @@ impl TransportLoop {
         let rb = *io.robot.latest();
         let netft_age = ft.age_ns(start);
         let robot_age = rb.age_ns(start);
+        // Since the last controller step (held cycles included).
         let dt = match self.prev_deadline_ns {
             Some(p) if wake.deadline_ns > p => (wake.deadline_ns - p) as f64 * 1e-9,
             _ => self.period_ns as f64 * 1e-9,
         };
-        self.prev_deadline_ns = Some(wake.deadline_ns);
         let inputs = Inputs {
             now_ns: start,
             netft_age_ns: netft_age,
@@ -183,7 +196,22 @@ impl TransportLoop {
             end_of_run: self.end_of_run_ns.is_some_and(|e| start >= e),
         };
         let fault = self.supervisor.check_inputs(&inputs);
-        let output = (self.supervisor.is_running() && fault.is_none()).then(|| {
+        // The same joint state as the last step (the I/O threads paused): stepping again would
+        // integrate the same acceleration twice and break the sliding terms' alternation (seen:
+        // a 27 ms pause, three equal steps on joint 1, then the roll 1° past its band). Hold
+        // the last command, as the robot holds it between commands.
+        let held = match self.last_step {
+            Some((seq, command)) if seq == rb.seq && fault.is_none() => Some(command),
+            _ => None,
+        };
+        let run_controller = self.supervisor.is_running() && fault.is_none() && held.is_none();
+        if run_controller || held.is_none() {
+            self.prev_deadline_ns = Some(wake.deadline_ns);
+        }
+        if held.is_some() && self.supervisor.is_running() {
+            self.held_cycles += 1;
+        }
+        let output = run_controller.then(|| {
             self.controller.step(&TransportInput {
                 dt,
                 q: Joints::from(rb.value.q),
@@ -193,7 +221,10 @@ impl TransportLoop {
                 wrench_seq: Some(ft.seq),
             })
         });
-        let command: Option<[f64; 7]> = output.map(|o| o.dq_command.into());
+        let command: Option<[f64; 7]> = output.map(|o| o.dq_command.into()).or(held);
+        if let (Some(o), true) = (&output, run_controller) {
+            self.last_step = Some((rb.seq, o.dq_command.into()));
+        }
         let Decision {
             command: sent,
             triggered,
