@@ -11,7 +11,8 @@
 //! budgets. A nominal run is run again, loudly ("HOST STALL"), at most twice, when it was stopped
 //! on a stale input anyway, or missed an outcome after its RT loop missed periods or its inputs
 //! paused beyond the shipped 50 ms; a run that missed an outcome on time fails. The stall test
-//! keeps the shipped 50 ms: the stop itself is what it checks.
+//! keeps the shipped 50 ms: the stop itself is what it checks (it runs again only when it was
+//! stopped on a stale input before its stall began).
 
 use std::sync::Mutex;
 
@@ -57,7 +58,10 @@ fn run(name: &str, opts: DemoOptions) -> (DemoReport, OutDir) {
         let Some(stall) = report.host_pause() else {
             break;
         };
-        if opts.fault.is_some() {
+        // The stall run is checked on its stop; it runs again only if it stopped on a stale
+        // input before the injected stall began (seen in a cold CI run: the first cycle's
+        // joint state 63.8 ms old, against the shipped 60 ms).
+        if opts.fault.is_some() && report.figures.stall_detected_ms.is_some() {
             break;
         }
         println!("HOST STALL: {stall}; attempt {attempt} of 3");
