@@ -5,15 +5,26 @@
 //! on base+5 and base+6 (documented), long data on base+1..=base+4 (inferred, see
 //! `docs/protocols/netft.md`). A new request aborts a reply still in progress, so the driver
 //! sends one request at a time and waits for its reply or a timeout.
+//!
+//! Both are thin shells over sans-IO state machines that the lock-step tests drive too: the
+//! driver over [`session::NetftCanSession`] (which request a reply answers, timeouts, stale
+//! replies), the emulator over [`core::NetftCanCore`] (in-order answers, bias, a configurable
+//! per-request answer delay).
+
+pub mod core;
+pub mod session;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use protocol::netft::can::{CanAssembler, CanFrame, CanMessage, CanRequest, CanSample, ShortData};
+use protocol::netft::can::{CanFrame, CanRequest, CanSample};
 use socketcan::tokio::CanSocket;
 use socketcan::{EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
 use tokio::sync::Mutex;
+
+use self::core::{AnswerDelay, NetftCanCore};
+use self::session::{CanEvent, CanSessionStats, NetftCanSession};
 
 use crate::tap::{TapDirection, TapTransport, WireTap, tap_frame};
 
@@ -52,9 +63,35 @@ pub struct CanStats {
     pub malformed: AtomicU64,
     /// Requests that timed out.
     pub timeouts: AtomicU64,
-    /// Frames of earlier replies still queued when a new request went out (a reply that came
-    /// after its timeout), discarded so that no later sample is read one reply behind.
+    /// Frames of replies to requests that had already timed out (a reply that came after its
+    /// timeout), dropped: each complete reply answers the oldest outstanding request
+    /// ([`session`]), so no later sample is read one reply behind.
     pub stale: AtomicU64,
+    /// Outstanding requests given up past the horizon ([`session`]).
+    pub expired: AtomicU64,
+    /// Requests held back until every outstanding one was answered or expired ([`session`]).
+    pub resyncs: AtomicU64,
+    /// Replies the device abandoned half way.
+    pub incomplete: AtomicU64,
+}
+
+impl CanStats {
+    fn mirror_session(&self, s: &CanSessionStats) {
+        self.sent.store(s.sent, Ordering::Relaxed);
+        self.received.store(s.received, Ordering::Relaxed);
+        self.malformed.store(s.malformed, Ordering::Relaxed);
+        self.timeouts.store(s.timeouts, Ordering::Relaxed);
+        self.stale.store(s.stale, Ordering::Relaxed);
+        self.expired.store(s.expired, Ordering::Relaxed);
+        self.resyncs.store(s.resyncs, Ordering::Relaxed);
+        self.incomplete.store(s.incomplete, Ordering::Relaxed);
+    }
+
+    fn mirror_core(&self, s: &self::core::CanCoreStats) {
+        self.sent.store(s.sent, Ordering::Relaxed);
+        self.received.store(s.received, Ordering::Relaxed);
+        self.malformed.store(s.malformed, Ordering::Relaxed);
+    }
 }
 
 fn to_socketcan(frame: &CanFrame) -> Option<socketcan::CanFrame> {
@@ -94,6 +131,15 @@ pub fn can_frame_bytes(frame: &CanFrame) -> [u8; 16] {
     b
 }
 
+/// The frame in a [`can_frame_bytes`] layout; `None` for a length above 8.
+pub fn can_frame_from_bytes(bytes: &[u8; 16]) -> Option<CanFrame> {
+    let mut id = [0u8; 4];
+    id.copy_from_slice(&bytes[0..4]);
+    let id = u32::from_le_bytes(id) & 0x1FFF_FFFF;
+    let len = usize::from(bytes[4]);
+    CanFrame::new(id, bytes.get(8..8 + len)?).ok()
+}
+
 /// Opens `iface` receiving only identifiers `base..=base + last_offset`.
 fn open(iface: &str, base: u32, last_offset: u32) -> Result<CanSocket, NetftCanError> {
     let io = |source| NetftCanError::Io {
@@ -130,13 +176,15 @@ pub struct CanWrench {
     pub sample: CanSample,
 }
 
-/// The bridge's side: polls the sensor with short-data (or long-data) requests.
+/// The bridge's side: polls the sensor with short-data (or long-data) requests, a shell over
+/// [`NetftCanSession`].
 #[derive(Debug)]
 pub struct NetftCanDriver {
     socket: CanSocket,
     iface: String,
     base: u32,
     timeout: Duration,
+    session: std::sync::Mutex<NetftCanSession>,
     stats: Arc<CanStats>,
     tap: Option<WireTap>,
 }
@@ -155,14 +203,37 @@ impl NetftCanDriver {
         timeout: Duration,
         tap: Option<WireTap>,
     ) -> Result<Self, NetftCanError> {
+        let timeout_ns = u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX);
         Ok(Self {
             socket: open(iface, base, 6)?,
             iface: iface.to_owned(),
             base,
             timeout,
+            session: std::sync::Mutex::new(NetftCanSession::new(
+                base,
+                timeout_ns,
+                crate::netft::mono_ns(),
+            )),
             stats: Arc::default(),
             tap,
         })
+    }
+
+    /// Sets the horizon: a request unanswered for longer is taken as lost (default
+    /// [`session::DEFAULT_HORIZON_TIMEOUTS`] timeouts; see [`session`]).
+    pub fn with_horizon(self, horizon: Duration) -> Self {
+        let timeout_ns = u64::try_from(self.timeout.as_nanos()).unwrap_or(u64::MAX);
+        let horizon_ns = u64::try_from(horizon.as_nanos()).unwrap_or(u64::MAX);
+        let session = NetftCanSession::with_horizon(
+            self.base,
+            timeout_ns,
+            horizon_ns,
+            crate::netft::mono_ns(),
+        );
+        Self {
+            session: std::sync::Mutex::new(session),
+            ..self
+        }
     }
 
     /// The sensor's base identifier.
@@ -175,32 +246,48 @@ impl NetftCanDriver {
         self.stats.clone()
     }
 
-    async fn send(&self, request: CanRequest) -> Result<(), NetftCanError> {
-        let ours = CanMessage::Request(request).encode(self.base)?;
-        let frame =
-            to_socketcan(&ours).ok_or(protocol::netft::NetftError::CanIdOutOfRange(self.base))?;
-        tap_frame(
-            self.tap.as_ref(),
-            TapDirection::Tx,
-            TapTransport::Can,
-            None,
-            &can_frame_bytes(&ours),
-        );
-        self.socket
-            .write_frame(frame)
-            .await
-            .map_err(|source| NetftCanError::Io {
-                iface: self.iface.clone(),
-                source,
-            })?;
-        self.stats.sent.fetch_add(1, Ordering::Relaxed);
-        Ok(())
+    /// The session's counters (a copy).
+    pub fn session_stats(&self) -> CanSessionStats {
+        self.session().stats()
     }
 
-    /// A received frame if it is in the sensor's id range: counted and tapped.
+    fn session(&self) -> std::sync::MutexGuard<'_, NetftCanSession> {
+        self.session.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn io(&self, source: std::io::Error) -> NetftCanError {
+        NetftCanError::Io {
+            iface: self.iface.clone(),
+            source,
+        }
+    }
+
+    /// Sends what the session has queued.
+    async fn flush(&self) -> Result<(), NetftCanError> {
+        loop {
+            let next = self.session().poll_transmit();
+            let Some(ours) = next else {
+                return Ok(());
+            };
+            let frame = to_socketcan(&ours)
+                .ok_or(protocol::netft::NetftError::CanIdOutOfRange(self.base))?;
+            tap_frame(
+                self.tap.as_ref(),
+                TapDirection::Tx,
+                TapTransport::Can,
+                None,
+                &can_frame_bytes(&ours),
+            );
+            self.socket
+                .write_frame(frame)
+                .await
+                .map_err(|e| self.io(e))?;
+        }
+    }
+
+    /// A received frame if it is in the sensor's id range: tapped.
     fn ours(&self, frame: &socketcan::CanFrame) -> Option<CanFrame> {
         let frame = from_socketcan(frame).filter(|f| in_range(self.base, f.id()))?;
-        self.stats.received.fetch_add(1, Ordering::Relaxed);
         tap_frame(
             self.tap.as_ref(),
             TapDirection::Rx,
@@ -211,64 +298,62 @@ impl NetftCanDriver {
         Some(frame)
     }
 
-    /// Discards frames still queued from earlier replies: counted as stale (or as malformed
-    /// when they do not decode).
-    fn discard_queued(&self) {
-        while let Ok(frame) = self.socket.try_read_frame() {
-            let Some(frame) = self.ours(&frame) else {
-                continue;
-            };
-            if CanMessage::decode(self.base, &frame).is_ok() {
-                self.stats.stale.fetch_add(1, Ordering::Relaxed);
-            } else {
-                self.stats.malformed.fetch_add(1, Ordering::Relaxed);
-            }
+    fn timeout_error(&self) -> NetftCanError {
+        NetftCanError::Timeout {
+            base: self.base,
+            timeout: self.timeout,
         }
     }
 
-    /// Sends `request` and waits for the complete reply. A reply that arrives after its
-    /// timeout would otherwise stay queued and be taken for the next one, and every timeout
-    /// would leave the samples one more reply behind: queued frames are discarded first.
+    /// Sends `request` and waits for its reply. Replies that come after their request timed
+    /// out are attributed to it and dropped as stale by the session (they answer the oldest
+    /// outstanding request), so no later sample is read one reply behind. Bias and
+    /// clear-latch have no reply: they are sent and answered with [`NetftCanError::Timeout`].
     pub async fn request(&self, request: CanRequest) -> Result<CanWrench, NetftCanError> {
-        self.discard_queued();
-        self.send(request).await?;
-        let deadline = tokio::time::Instant::now() + self.timeout;
-        let mut assembler = CanAssembler::new();
+        let number = self.session().request(crate::netft::mono_ns(), request);
+        let result = self.wait(number).await;
+        self.stats.mirror_session(&self.session().stats());
+        result
+    }
+
+    async fn wait(&self, number: Option<u64>) -> Result<CanWrench, NetftCanError> {
+        self.flush().await?;
+        let Some(number) = number else {
+            return Err(self.timeout_error());
+        };
         loop {
-            let read = tokio::time::timeout_at(deadline, self.socket.read_frame()).await;
-            let frame = match read {
-                Err(_) => {
-                    self.stats.timeouts.fetch_add(1, Ordering::Relaxed);
-                    return Err(NetftCanError::Timeout {
-                        base: self.base,
-                        timeout: self.timeout,
-                    });
+            let deadline = {
+                let mut s = self.session();
+                while let Some(event) = s.poll_event() {
+                    match event {
+                        CanEvent::Sample {
+                            request,
+                            mono_ns,
+                            sample,
+                        } if request == number => return Ok(CanWrench { mono_ns, sample }),
+                        CanEvent::Timeout { request } if request == number => {
+                            return Err(self.timeout_error());
+                        }
+                        _ => {}
+                    }
                 }
-                Ok(Err(source)) => {
-                    return Err(NetftCanError::Io {
-                        iface: self.iface.clone(),
-                        source,
-                    });
+                s.poll_timeout()
+            };
+            self.flush().await?;
+            let wait = deadline.map_or(self.timeout, |d| {
+                Duration::from_nanos(d.saturating_sub(crate::netft::mono_ns()))
+            });
+            let read = tokio::time::timeout(wait, self.socket.read_frame()).await;
+            match read {
+                Err(_) => self.session().handle_timeout(crate::netft::mono_ns()),
+                Ok(Err(source)) => return Err(self.io(source)),
+                Ok(Ok(frame)) => {
+                    if let Some(frame) = self.ours(&frame) {
+                        self.session().handle_frame(crate::netft::mono_ns(), &frame);
+                    }
                 }
-                Ok(Ok(frame)) => frame,
-            };
-            let Some(frame) = self.ours(&frame) else {
-                continue;
-            };
-            let message = match CanMessage::decode(self.base, &frame) {
-                Ok(m) => m,
-                Err(e) => {
-                    self.stats.malformed.fetch_add(1, Ordering::Relaxed);
-                    tracing::debug!(id = frame.id(), data = ?frame.data(), "malformed Net F/T CAN frame: {e}");
-                    continue;
-                }
-            };
-            if let Some(sample) = assembler.push(&message) {
-                return Ok(CanWrench {
-                    mono_ns: crate::netft::mono_ns(),
-                    sample,
-                });
             }
+            self.stats.mirror_session(&self.session().stats());
         }
     }
 
@@ -279,12 +364,19 @@ impl NetftCanDriver {
 
     /// Biases (tares) the sensor. The device sends no reply.
     pub async fn bias(&self) -> Result<(), NetftCanError> {
-        self.send(CanRequest::Bias).await
+        self.send_only(CanRequest::Bias).await
     }
 
     /// Inferred opcode: clears the threshold latch. The device sends no reply.
     pub async fn clear_latch(&self) -> Result<(), NetftCanError> {
-        self.send(CanRequest::ClearLatch).await
+        self.send_only(CanRequest::ClearLatch).await
+    }
+
+    async fn send_only(&self, request: CanRequest) -> Result<(), NetftCanError> {
+        self.session().request(crate::netft::mono_ns(), request);
+        let result = self.flush().await;
+        self.stats.mirror_session(&self.session().stats());
+        result
     }
 }
 
@@ -300,14 +392,14 @@ impl<F: FnMut() -> [i32; 6] + Send> CanWrenchSource for F {
     }
 }
 
-/// The device's side: answers requests on `base` like the Net F/T's CAN interface.
+/// The device's side: answers requests on `base` like the Net F/T's CAN interface, a shell
+/// over [`NetftCanCore`].
 #[derive(Debug)]
 pub struct NetftCanEmulator {
     socket: CanSocket,
     iface: String,
-    base: u32,
     stats: Arc<CanStats>,
-    scale_factors: [u16; 6],
+    core: NetftCanCore,
 }
 
 impl NetftCanEmulator {
@@ -318,16 +410,22 @@ impl NetftCanEmulator {
         Ok(Self {
             socket,
             iface: iface.to_owned(),
-            base,
             stats: Arc::default(),
-            scale_factors: [1; 6],
+            core: NetftCanCore::new(base),
         })
     }
 
     /// Short data becomes counts / scale factor, as READFT's 16-bit counts (the calibration's
     /// `scale_factors`; applying them to CAN short data too is **inferred**).
     pub fn with_scale_factors(mut self, scale_factors: [u16; 6]) -> Self {
-        self.scale_factors = scale_factors;
+        self.core.set_scale_factors(scale_factors);
+        self
+    }
+
+    /// Data request `n` (from 1) is answered `delay(n)` ns after the device gets to it, or
+    /// never for `None` ([`core`]); requests are answered in order.
+    pub fn with_answer_delay(mut self, delay: AnswerDelay) -> Self {
+        self.core.set_answer_delay(delay);
         self
     }
 
@@ -341,75 +439,52 @@ impl NetftCanEmulator {
     pub fn start(self, source: Arc<Mutex<dyn CanWrenchSource>>) -> RunningNetftCanEmulator {
         RunningNetftCanEmulator {
             interface: self.iface.clone(),
-            base: self.base,
+            base: self.core.base(),
             stats: self.stats(),
             task: tokio::spawn(self.serve(source)),
         }
     }
 
     /// Serves requests until the socket fails; bias subtracts the counts at that moment.
-    pub async fn serve(self, source: Arc<Mutex<dyn CanWrenchSource>>) -> Result<(), NetftCanError> {
-        let mut bias = [0i32; 6];
-        let mut sample: u32 = 0;
+    pub async fn serve(
+        mut self,
+        source: Arc<Mutex<dyn CanWrenchSource>>,
+    ) -> Result<(), NetftCanError> {
+        let io = |iface: &str, source| NetftCanError::Io {
+            iface: iface.to_owned(),
+            source,
+        };
         loop {
-            let frame = self
-                .socket
-                .read_frame()
-                .await
-                .map_err(|source| NetftCanError::Io {
-                    iface: self.iface.clone(),
-                    source,
-                })?;
-            let Some(frame) = from_socketcan(&frame) else {
-                continue;
+            let read = match self.core.poll_timeout() {
+                None => Ok(self.socket.read_frame().await),
+                Some(due) => {
+                    let wait = Duration::from_nanos(due.saturating_sub(crate::netft::mono_ns()));
+                    tokio::time::timeout(wait, self.socket.read_frame()).await
+                }
             };
-            if frame.id() != self.base {
-                continue;
+            match read {
+                Err(_) => {}
+                Ok(Err(source)) => return Err(io(&self.iface, source)),
+                Ok(Ok(frame)) => {
+                    if let Some(frame) = from_socketcan(&frame)
+                        && frame.id() == self.core.base()
+                    {
+                        let mut source = source.lock().await;
+                        self.core
+                            .handle_frame(crate::netft::mono_ns(), &frame, &mut *source);
+                    }
+                }
             }
-            self.stats.received.fetch_add(1, Ordering::Relaxed);
-            let request = match CanMessage::decode(self.base, &frame) {
-                Ok(CanMessage::Request(r)) => r,
-                Ok(_) | Err(_) => {
-                    self.stats.malformed.fetch_add(1, Ordering::Relaxed);
-                    continue;
-                }
-            };
-            let raw = source.lock().await.counts();
-            let counts: [i32; 6] = std::array::from_fn(|i| raw[i].wrapping_sub(bias[i]));
-            let replies: Vec<CanMessage> = match request {
-                CanRequest::Bias => {
-                    bias = raw;
-                    continue;
-                }
-                CanRequest::ClearLatch => continue,
-                CanRequest::ShortData => {
-                    sample = sample.wrapping_add(1);
-                    let short = ShortData {
-                        counts: protocol::netft::scaling::counts16(&counts, &self.scale_factors),
-                        status: 0,
-                        sample: sample as u16,
-                    };
-                    short.to_messages().to_vec()
-                }
-                CanRequest::LongData => {
-                    sample = sample.wrapping_add(1);
-                    long_replies(counts, 0, sample)
-                }
-            };
-            for reply in replies {
-                let frame = reply.encode(self.base)?;
-                let Some(frame) = to_socketcan(&frame) else {
+            while let Some(reply) = self.core.poll_transmit(crate::netft::mono_ns()) {
+                let Some(frame) = to_socketcan(&reply) else {
                     continue;
                 };
                 self.socket
                     .write_frame(frame)
                     .await
-                    .map_err(|source| NetftCanError::Io {
-                        iface: self.iface.clone(),
-                        source,
-                    })?;
-                self.stats.sent.fetch_add(1, Ordering::Relaxed);
+                    .map_err(|e| io(&self.iface, e))?;
             }
+            self.stats.mirror_core(&self.core.stats());
         }
     }
 }
@@ -449,33 +524,6 @@ impl Drop for RunningNetftCanEmulator {
     fn drop(&mut self) {
         self.task.abort();
     }
-}
-
-/// Inferred layout: base+1 (Fx, Tx), base+2 (Fy, Ty), base+3 (Fz, Tz), base+4 (status, sample).
-fn long_replies(c: [i32; 6], status: u32, sample: u32) -> Vec<CanMessage> {
-    use protocol::netft::can::LongReply;
-    vec![
-        CanMessage::Long(LongReply {
-            index: 0,
-            first: c[0],
-            second: c[3],
-        }),
-        CanMessage::Long(LongReply {
-            index: 1,
-            first: c[1],
-            second: c[4],
-        }),
-        CanMessage::Long(LongReply {
-            index: 2,
-            first: c[2],
-            second: c[5],
-        }),
-        CanMessage::Long(LongReply {
-            index: 3,
-            first: status as i32,
-            second: sample as i32,
-        }),
-    ]
 }
 
 #[cfg(test)]
