@@ -164,7 +164,8 @@ async fn scale_factors_and_the_wire_tap() {
 }
 
 /// A reply that comes after its timeout must not make every later sample one reply old (the
-/// fault a 120 s run in the VM showed: four timeouts, samples four polls behind at the end).
+/// fault a 120 s run in the VM showed: four timeouts, samples four polls behind at the end;
+/// then, with the queue discarded before each request, samples one or two requests behind).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_late_reply_does_not_leave_later_samples_behind() {
     use std::sync::atomic::{AtomicI32, Ordering};
@@ -216,31 +217,43 @@ async fn a_late_reply_does_not_leave_later_samples_behind() {
             }
         }
     }
-    // A reply caught in flight right after a timed-out one may be one old (then the queue is
-    // discarded and the next is fresh again); without the discarding, every sample after the
-    // late reply stays two behind.
-    let behind = fresh
-        .iter()
-        .filter(|(got, answered)| *got >= 0 && got != answered)
-        .count();
-    assert!(
-        behind <= 3,
-        "{behind} samples behind after the late reply: {fresh:?}"
-    );
     let stats = driver.stats();
-    // Against the driver's own request count (the device answers request k with Fx = k): in
-    // the TCG VM the samples often stay one request behind to the end (12 of 14 runs in
-    // session 6 at 500 Hz), which the check above, against the device's count, cannot see;
-    // printed, not asserted (docs/netft.md, "Late replies: open"). Whether the late frames
-    // were discarded depends on that interleaving too (0 in one CI run): printed as well.
+    let stale = stats.stale.load(Ordering::Relaxed);
+    // Against the driver's own request count (the device answers request k with Fx = k):
+    // each complete reply answers the oldest outstanding request (the session's FIFO), so the
+    // late reply and those queued behind it are dropped as stale and every sample is the
+    // answer to its own request (docs/netft.md, "Late replies"; the same timeline in virtual
+    // time, with exact counts, is tests/netft_can_lockstep.rs).
     let in_step: Vec<_> = fresh
         .iter()
         .enumerate()
         .map(|(i, (got, _))| (*got, i as i32 + 1))
         .collect();
-    println!(
-        "(answer, request): {in_step:?}; timeouts {timeouts}, stale frames discarded {}",
-        stats.stale.load(Ordering::Relaxed)
+    println!("(answer, request): {in_step:?}; timeouts {timeouts}, stale frames {stale}");
+    let behind: Vec<_> = in_step
+        .iter()
+        .filter(|(got, request)| *got >= 0 && got != request)
+        .collect();
+    assert!(
+        behind.is_empty(),
+        "samples not answering their own request: {behind:?} in {in_step:?}"
     );
-    assert!(timeouts >= 1, "the slow answer timed out");
+    // 5 (60 ms) and 6 (sent while the device sleeps) time out for certain, 7 maybe (a slow
+    // VM may add more); each timed-out request's reply comes later and is dropped, two frames
+    // each (the last request's, if it timed out, may come after the loop). Most requests are
+    // answered: a device that answered only when the next request came would show here.
+    assert!(timeouts >= 2, "{timeouts} timeouts: {in_step:?}");
+    assert!(
+        (4..=2 * timeouts as u64).contains(&stale),
+        "{stale} stale frames for {timeouts} timeouts: {in_step:?}"
+    );
+    assert!(
+        40 - timeouts >= 30,
+        "{timeouts} timeouts in 40: {in_step:?}"
+    );
+    assert_eq!(
+        stats.timeouts.load(Ordering::Relaxed),
+        timeouts as u64,
+        "the driver's count"
+    );
 }
