@@ -10,5 +10,6 @@ pub mod motion;
 pub mod orientation;
 pub mod pty;
 pub mod quat;
+pub mod recording;
 pub mod station_emulator;
 pub mod station_session;
