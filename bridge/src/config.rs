@@ -295,7 +295,8 @@ pub struct NetFtCanConfig {
     /// Short-data requests per second (one at a time: a new request aborts a reply in flight).
     #[serde(default = "default_can_poll_hz")]
     pub poll_hz: u32,
-    /// Time to wait for both reply frames before the request counts as lost (ms).
+    /// Time to wait for both reply frames before the request counts as timed out (ms); a reply
+    /// after it is still that request's sample, up to the horizon ([`Self::horizon_ms`]).
     #[serde(default = "default_can_reply_timeout_ms")]
     pub reply_timeout_ms: f64,
     /// Counts per force unit of the 32-bit data (READCALINFO `countsPerForce`, the web page's
@@ -315,6 +316,18 @@ pub struct NetFtCanConfig {
 }
 
 impl NetFtCanConfig {
+    /// How long an unanswered request is waited for before it is given up and the next one
+    /// sent (ms): the F/T age budget `netft_max_age_ms` less one poll period and two reply
+    /// timeouts, the most that keeps a lost request from ageing the F/T data past the budget
+    /// (the sample before it: up to a timeout old and a poll period before the request; the
+    /// next one: a horizon later and up to a timeout in coming). The longest wait the budget
+    /// allows, because the device must answer within it for its replies to be attributed
+    /// right: a real box answers in well under a millisecond, the emulator in the TCG VM in up
+    /// to tens of milliseconds (docs/netft.md, "Late replies").
+    pub fn horizon_ms(&self, netft_max_age_ms: f64) -> f64 {
+        netft_max_age_ms - 1000.0 / f64::from(self.poll_hz) - 2.0 * self.reply_timeout_ms
+    }
+
     /// The calibration and scale factors given in the file, when all three are.
     pub fn calibration(&self) -> Option<(protocol::netft::Calibration, [u16; 6])> {
         let cal = protocol::netft::Calibration::new(
@@ -757,6 +770,21 @@ pub fn validate(c: &Config) -> Result<(), Invalid> {
         ));
     }
     validate_common(c)?;
+    if let Some(can) = c.sensors.netft.as_ref().and_then(|n| n.can.as_ref())
+        && c.sensors.netft.as_ref().map(|n| n.transport) == Some(NetFtTransport::Can)
+        && can.horizon_ms(c.safety.netft_max_age_ms) < can.reply_timeout_ms
+    {
+        return Err(bad(
+            "safety.netft_max_age_ms",
+            format!(
+                "with the Net F/T on CAN the budget must leave a horizon of at least one reply timeout after one poll period and two reply timeouts ({} ms for poll_hz {} and reply_timeout_ms {}), got {}",
+                1000.0 / f64::from(can.poll_hz) + 3.0 * can.reply_timeout_ms,
+                can.poll_hz,
+                can.reply_timeout_ms,
+                c.safety.netft_max_age_ms
+            ),
+        ));
+    }
     // T_s is the loop period (paper B §8.2 ii); the controller's integrators step by at most T_s.
     let period_s = c.realtime.period_ms / 1000.0;
     if (p.ts - period_s).abs() > 1e-9 {

@@ -474,6 +474,8 @@ pub struct DemoReport {
     pub capture: PathBuf,
     /// Figures drawn from the capture.
     pub plots: Vec<PathBuf>,
+    /// The Net F/T CAN session's counters (`--netft-can`).
+    pub netft_can: Option<drivers::netft_can::session::CanSessionStats>,
 }
 
 /// The shipped input budget (ms; `safety.netft_max_age_ms`): inputs older than this in a run
@@ -1174,6 +1176,7 @@ fn transport_report(
             .map_or_else(|| "none".to_owned(), |r| format!("{r} ({})", r.code())),
         run_summary,
         timing: run.timing.clone(),
+        netft_can: run.netft_can,
         capture: run.capture_path,
         plots,
     })
@@ -1230,6 +1233,7 @@ mod tests {
             },
             capture: PathBuf::new(),
             plots: vec![],
+            netft_can: None,
         };
         let stale = "RobotState is 92.5 ms old (budget 60.0 ms) (stale_input)";
         let end = "end of run (end_of_run)";

@@ -202,6 +202,15 @@ fn netft_over_can_loads_and_its_mistakes_are_named() {
     assert_eq!(e.field, "sensors.netft.can.poll_hz");
     let e = err(&CAN.replace("[4000, 4000, 4000", "[0, 4000, 4000"));
     assert_eq!(e.field, "sensors.netft.can.scale_factors");
+    // The session's horizon comes from the F/T age budget: the shipped 50 ms less one poll
+    // period (1 ms) and two 5 ms reply timeouts. A budget that leaves less than one timeout
+    // is refused (1 + 3 × 5 = 16 ms is the least at these settings).
+    assert_eq!(can.horizon_ms(c.safety.netft_max_age_ms), 39.0);
+    let tight = |ms: &str| format!("{CAN}\n[safety]\nnetft_max_age_ms = {ms}\n");
+    assert!(config::parse("can.toml", &tight("16.0")).is_ok());
+    let e = err(&tight("15.9"));
+    assert_eq!(e.field, "safety.netft_max_age_ms");
+    assert!(e.reason.contains("horizon"), "{e}");
     let e = err(&CAN.replace(
         "[sensors.netft.can]\ninterface = \"can0\"\nbase_id = 0x020\ncounts_per_force = 1000000\ncounts_per_torque = 1000000\nscale_factors = [4000, 4000, 4000, 4000, 4000, 4000]\n",
         "",

@@ -75,6 +75,7 @@ fn run(name: &str, opts: DemoOptions, wire: &[&str]) -> DemoReport {
         println!("{}", report.run_summary);
         println!("{}", report.table());
         println!("{}", serde_json::to_string_pretty(&report.figures).unwrap());
+        print_can_evidence(&report);
         report
     };
     let mut report = once();
@@ -103,6 +104,159 @@ fn can_frame(raw: &pb::RawFrame) -> CanFrame {
     let len = usize::from(raw.data[4]);
     assert!(id <= 0x7FF && len <= 8, "standard id, dlc ≤ 8");
     CanFrame::new(id, &raw.data[8..8 + len]).unwrap()
+}
+
+/// Every tapped CAN frame, (monotonic ns, sent by the bridge, frame), in time order.
+fn can_events(
+    all: &std::collections::BTreeMap<String, Vec<Vec<u8>>>,
+) -> Vec<(u64, bool, CanFrame)> {
+    let tx: Vec<pb::RawFrame> = decoded(all, "/raw/netft/tx");
+    let rx: Vec<pb::RawFrame> = decoded(all, "/raw/netft/rx");
+    let mut events: Vec<(u64, bool, CanFrame)> = tx
+        .iter()
+        .map(|f| (f.monotonic_ns, true, can_frame(f)))
+        .chain(rx.iter().map(|f| (f.monotonic_ns, false, can_frame(f))))
+        .collect();
+    events.sort_by_key(|e| e.0);
+    events
+}
+
+/// The bus from `from_ns` to `to_ns`, one line per frame, times relative to `to_ns`.
+fn can_timeline(events: &[(u64, bool, CanFrame)], from_ns: u64, to_ns: u64) -> String {
+    let mut out = String::new();
+    for (t, is_tx, f) in events.iter().filter(|e| e.0 >= from_ns && e.0 <= to_ns) {
+        let what = match CanMessage::decode(BASE, f) {
+            Ok(CanMessage::Request(q)) => format!("tx {q:?}"),
+            Ok(CanMessage::Short1(_)) => "rx short 1/2".to_owned(),
+            Ok(CanMessage::Short2(s)) => format!("rx short 2/2, sample {}", s.sample),
+            other => format!("{} {other:?}", if *is_tx { "tx" } else { "rx" }),
+        };
+        let dt = (*t as f64 - to_ns as f64) / 1e6;
+        out.push_str(&format!("  {dt:+9.3} ms  {what}\n"));
+    }
+    out
+}
+
+/// The CAN session's counters and the bus around the largest gap between samples and before
+/// the first safety stop: what the F/T age at a stop was made of.
+fn print_can_evidence(r: &DemoReport) {
+    let Some(c) = &r.netft_can else { return };
+    println!(
+        "CAN session: {}",
+        serde_json::to_string(c).unwrap_or_default()
+    );
+    let Ok(bytes) = std::fs::read(&r.capture) else {
+        return;
+    };
+    let all = messages(&bytes);
+    let events = can_events(&all);
+    // The emulator numbers its answers (sample n answers the n-th data request it got, and vcan
+    // loses nothing): the device's answer times, request to second reply frame.
+    let mut requests = Vec::new();
+    let mut answers = Vec::new();
+    for (t, _, f) in &events {
+        match CanMessage::decode(BASE, f) {
+            Ok(CanMessage::Request(CanRequest::ShortData)) => requests.push(*t),
+            Ok(CanMessage::Short2(s2)) => {
+                // The 16-bit number unwrapped against the requests sent so far.
+                let sent = requests.len() as u64;
+                let n = sent - (sent.wrapping_sub(u64::from(s2.sample)) & 0xFFFF);
+                if let Some(sent_at) = n.checked_sub(1).and_then(|i| requests.get(i as usize)) {
+                    answers.push(t - sent_at);
+                }
+            }
+            _ => {}
+        }
+    }
+    answers.sort_unstable();
+    if let Some(&max) = answers.last() {
+        let q = |p: f64| answers[((answers.len() - 1) as f64 * p) as usize] as f64 / 1e6;
+        let over = |ms: u64| answers.iter().filter(|a| **a > ms * 1_000_000).count();
+        println!(
+            "CAN: device answer times over {} replies: p50 {:.2} ms, p99 {:.2} ms, max {:.1} ms; over 5 ms {}, over 20 ms {}, over 50 ms {}",
+            answers.len(),
+            q(0.5),
+            q(0.99),
+            max as f64 / 1e6,
+            over(5),
+            over(20),
+            over(50)
+        );
+    }
+    let g = &c.max_gap;
+    if g.ns > 0 {
+        println!(
+            "CAN: the largest gap between samples ({:.1} ms), the bus from 5 ms before it:\n{}",
+            g.ns as f64 / 1e6,
+            can_timeline(&events, g.end_ns.saturating_sub(g.ns + 5_000_000), g.end_ns)
+        );
+    }
+    let safety: Vec<pb::SafetyEvent> = all
+        .get("/safety")
+        .map(|_| decoded(&all, "/safety"))
+        .unwrap_or_default();
+    // The F/T age each cycle saw against the age it would have seen had every reply that came
+    // been published on arrival (the bus's own age: what the device and the host allowed).
+    // Up to the first safety event, or to the injected stall when it caused that stop.
+    let stall_ns = r
+        .figures
+        .stall_detected_ms
+        .map_or(0, |ms| (ms * 1e6) as u64);
+    let until = safety
+        .first()
+        .map_or(u64::MAX, |e| e.monotonic_ns.saturating_sub(stall_ns));
+    let replies: Vec<u64> = events
+        .iter()
+        .filter(|(_, tx, f)| !tx && f.id() == BASE + 6)
+        .map(|e| e.0)
+        .collect();
+    let cycles: Vec<pb::TransportCycle> = decoded(&all, "/transport/cycle");
+    let (mut worst_age, mut worst_bus) = ((0u64, 0u64), (0u64, 0u64));
+    for c in cycles.iter().filter(|c| c.monotonic_ns <= until) {
+        let i = replies.partition_point(|t| *t <= c.monotonic_ns);
+        let Some(i) = i.checked_sub(1) else { continue };
+        let bus = c.monotonic_ns - replies[i];
+        if bus > worst_bus.0 {
+            worst_bus = (bus, c.netft_age_ns);
+        }
+        if c.netft_age_ns > worst_age.0 {
+            worst_age = (c.netft_age_ns, bus);
+        }
+    }
+    println!(
+        "CAN: {} (RT loop from {:.3} s): F/T age max {:.1} ms (the bus's own age then {:.1} ms); the bus's own age max {:.1} ms (F/T age then {:.1} ms)",
+        if stall_ns > 0 {
+            "before the stall"
+        } else {
+            "up to the first safety event"
+        },
+        cycles.first().map_or(0.0, |c| c.monotonic_ns as f64 / 1e9),
+        worst_age.0 as f64 / 1e6,
+        worst_age.1 as f64 / 1e6,
+        worst_bus.0 as f64 / 1e6,
+        worst_bus.1 as f64 / 1e6
+    );
+    if let Some(first) = safety.first() {
+        let ages: Vec<String> = cycles
+            .iter()
+            .filter(|c| {
+                c.monotonic_ns + 200_000_000 >= first.monotonic_ns
+                    && c.monotonic_ns <= first.monotonic_ns
+            })
+            .map(|c| format!("{:.1}", c.netft_age_ns as f64 / 1e6))
+            .collect();
+        println!(
+            "CAN: first safety event {} ({}); F/T age (ms) of the cycles in the 200 ms before it: {}; the bus in the 150 ms before it:\n{}",
+            first.reason,
+            first.detail,
+            ages.join(" "),
+            can_timeline(
+                &events,
+                first.monotonic_ns.saturating_sub(150_000_000),
+                first.monotonic_ns
+            )
+        );
+    }
 }
 
 #[test]

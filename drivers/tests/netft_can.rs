@@ -166,6 +166,7 @@ async fn scale_factors_and_the_wire_tap() {
 /// A reply that comes after its timeout must not make every later sample one reply old (the
 /// fault a 120 s run in the VM showed: four timeouts, samples four polls behind at the end;
 /// then, with the queue discarded before each request, samples one or two requests behind).
+/// It is its own request's sample, late, stamped at that request's send time.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_late_reply_does_not_leave_later_samples_behind() {
     use std::sync::atomic::{AtomicI32, Ordering};
@@ -198,62 +199,66 @@ async fn a_late_reply_does_not_leave_later_samples_behind() {
             }
         }
     });
-    let driver = NetftCanDriver::open(IFACE, base, Duration::from_millis(20)).unwrap();
+    // A horizon well past the 60 ms answer and the VM's own delays (a bound of this test): the
+    // late reply is within the session's assumption.
+    let driver = NetftCanDriver::open(IFACE, base, Duration::from_millis(20))
+        .unwrap()
+        .with_horizon(Duration::from_millis(200));
     let mut timeouts = 0;
-    let mut fresh = Vec::new();
+    let mut samples = Vec::new();
     for _ in 0..40 {
         match driver.read_short().await {
             Ok(r) => {
                 let CanSample::Short(s) = r.sample else {
                     panic!("short")
                 };
-                // Fresh: the answer to the request just sent (the emulator answers in order).
-                fresh.push((i32::from(s.counts[0]), calls.load(Ordering::SeqCst)));
+                assert!(r.requested_ns < r.mono_ns, "{r:?}");
+                samples.push((r.request, i32::from(s.counts[0]), r.late));
             }
             Err(e) => {
                 assert!(e.to_string().contains("no reply"), "{e}");
-                fresh.push((-1, calls.load(Ordering::SeqCst)));
                 timeouts += 1;
             }
         }
     }
     let stats = driver.stats();
-    let stale = stats.stale.load(Ordering::Relaxed);
-    // Against the driver's own request count (the device answers request k with Fx = k):
-    // each complete reply answers the oldest outstanding request (the session's FIFO), so the
-    // late reply and those queued behind it are dropped as stale and every sample is the
-    // answer to its own request (docs/netft.md, "Late replies"; the same timeline in virtual
-    // time, with exact counts, is tests/netft_can_lockstep.rs).
-    let in_step: Vec<_> = fresh
+    let late = stats.late.load(Ordering::Relaxed);
+    println!(
+        "(request, answer, late): {samples:?}; timeouts {timeouts}, late frames {late}, device saw {} requests",
+        calls.load(Ordering::SeqCst)
+    );
+    // The device answers request k with Fx = k: every sample answers the request the driver
+    // attributes it to (one request on the bus at a time, docs/netft.md "Late replies"; the
+    // same timeline in virtual time, with exact counts, is tests/netft_can_lockstep.rs).
+    let wrong: Vec<_> = samples
         .iter()
-        .enumerate()
-        .map(|(i, (got, _))| (*got, i as i32 + 1))
-        .collect();
-    println!("(answer, request): {in_step:?}; timeouts {timeouts}, stale frames {stale}");
-    let behind: Vec<_> = in_step
-        .iter()
-        .filter(|(got, request)| *got >= 0 && got != request)
+        .filter(|(request, got, _)| i64::from(*got) != *request as i64)
         .collect();
     assert!(
-        behind.is_empty(),
-        "samples not answering their own request: {behind:?} in {in_step:?}"
+        wrong.is_empty(),
+        "samples attributed wrong: {wrong:?} in {samples:?}"
     );
-    // 5 (60 ms) and 6 (sent while the device sleeps) time out for certain, 7 maybe (a slow
-    // VM may add more); each timed-out request's reply comes later and is dropped, two frames
-    // each (the last request's, if it timed out, may come after the loop). Most requests are
-    // answered: a device that answered only when the next request came would show here.
-    assert!(timeouts >= 2, "{timeouts} timeouts: {in_step:?}");
+    // 5 (60 ms) times out for certain and its reply comes as 5's late sample (a slow VM may
+    // time out more; each of those replies comes late too, two frames each, but the last
+    // one's may come after the loop). The next request waits for it: the device never holds
+    // more than one, and most polls give a sample.
     assert!(
-        (4..=2 * timeouts as u64).contains(&stale),
-        "{stale} stale frames for {timeouts} timeouts: {in_step:?}"
+        samples.contains(&(5, 5, true)),
+        "5's reply as its late sample: {samples:?}"
+    );
+    assert!(timeouts >= 1, "{timeouts} timeouts: {samples:?}");
+    assert!(
+        (2..=2 * timeouts as u64).contains(&late),
+        "{late} late frames for {timeouts} timeouts: {samples:?}"
     );
     assert!(
-        40 - timeouts >= 30,
-        "{timeouts} timeouts in 40: {in_step:?}"
+        samples.len() >= 30,
+        "{timeouts} timeouts in 40: {samples:?}"
     );
     assert_eq!(
         stats.timeouts.load(Ordering::Relaxed),
         timeouts as u64,
         "the driver's count"
     );
+    assert_eq!(stats.expired.load(Ordering::Relaxed), 0, "nothing given up");
 }

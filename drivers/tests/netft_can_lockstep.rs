@@ -4,9 +4,11 @@
 //! direction, frames as Linux `struct can_frame`). No SocketCAN needed.
 //!
 //! The device answers data request `n` with Fx = `n` (its own count, equal to the driver's
-//! request number since the bus loses nothing), so a sample is fresh exactly when its Fx is
-//! the number of the request it was returned for. Request 5 is answered 60 ms late; the reply
-//! timeout is 20 ms, the horizon 80 ms (4 timeouts, the default).
+//! request number since the bus loses nothing), so a sample is attributed right exactly when
+//! its Fx is the number of the request it is returned for. Request 5 is answered 60 ms late;
+//! the reply timeout is 20 ms, the horizon 80 ms (4 timeouts, the default). The harness notes
+//! when each data request went on the bus, so a sample's stamp (its request's send time) is
+//! checked against the request that really produced it.
 //!
 //! `Legacy` is the driver before the fix, as a model: discard the frames queued, send, take
 //! the first complete reply before the deadline. Against a device whose task needs a little
@@ -23,12 +25,26 @@ const US: u64 = 1_000;
 const BASE: u32 = 0x0A0;
 const TIMEOUT: u64 = 20 * MS;
 
-/// What a request came to.
+/// What a poll came to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Outcome {
-    /// A sample with this Fx.
-    Sample(i16),
+    /// A sample with this Fx, returned for request `request`, stamped `requested_ns`.
+    Sample {
+        request: u64,
+        fx: i16,
+        requested_ns: u64,
+    },
     Timeout,
+}
+
+impl Outcome {
+    fn sample(request: u64, fx: i16, requested_ns: u64) -> Self {
+        Outcome::Sample {
+            request,
+            fx,
+            requested_ns,
+        }
+    }
 }
 
 /// The driver side, as the harness sees it.
@@ -44,11 +60,13 @@ trait Host {
     fn counts(&self) -> (u64, u64);
 }
 
-struct Fixed(NetftCanSession);
+/// The session as the tokio driver drives it: a poll asks for a request (joining one still
+/// within its timeout) and returns the newest sample, or the timeout of its request.
+struct Fixed(NetftCanSession, u64);
 
 impl Host for Fixed {
     fn request(&mut self, now: u64) {
-        self.0.request(now, CanRequest::ShortData);
+        self.1 = self.0.request(now, CanRequest::ShortData).unwrap();
     }
     fn poll_transmit(&mut self) -> Option<CanFrame> {
         self.0.poll_transmit()
@@ -63,25 +81,26 @@ impl Host for Fixed {
         self.0.handle_timeout(now);
     }
     fn poll_outcome(&mut self) -> Option<Outcome> {
-        let current = self.0.next_request() - 1;
+        let mut outcome = None;
         while let Some(e) = self.0.poll_event() {
             match e {
                 CanEvent::Sample {
                     request,
+                    requested_ns,
                     sample: CanSample::Short(s),
                     ..
-                } if request == current => return Some(Outcome::Sample(s.counts[0])),
-                CanEvent::Timeout { request } if request == current => {
-                    return Some(Outcome::Timeout);
+                } => outcome = Some(Outcome::sample(request, s.counts[0], requested_ns)),
+                CanEvent::Timeout { request } if request == self.1 => {
+                    outcome = outcome.or(Some(Outcome::Timeout));
                 }
                 _ => {}
             }
         }
-        None
+        outcome
     }
     fn counts(&self) -> (u64, u64) {
         let s = self.0.stats();
-        (s.timeouts, s.stale)
+        (s.timeouts, s.late)
     }
 }
 
@@ -90,6 +109,8 @@ impl Host for Fixed {
 struct Legacy {
     inbox: Vec<CanFrame>,
     waiting: bool,
+    requests: u64,
+    sent_ns: u64,
     deadline: u64,
     assembler: CanAssembler,
     transmit: Option<CanFrame>,
@@ -102,6 +123,8 @@ impl Host for Legacy {
     fn request(&mut self, now: u64) {
         self.stale += self.inbox.drain(..).count() as u64;
         self.waiting = true;
+        self.requests += 1;
+        self.sent_ns = now;
         self.deadline = now + TIMEOUT;
         self.assembler = CanAssembler::new();
         self.transmit = Some(
@@ -121,7 +144,7 @@ impl Host for Legacy {
         let m = CanMessage::decode(BASE, frame).unwrap();
         if let Some(CanSample::Short(s)) = self.assembler.push(&m) {
             self.waiting = false;
-            self.outcome = Some(Outcome::Sample(s.counts[0]));
+            self.outcome = Some(Outcome::sample(self.requests, s.counts[0], self.sent_ns));
         }
     }
     fn poll_timeout(&self) -> Option<u64> {
@@ -152,6 +175,8 @@ struct World {
     /// Frames the host's socket received while the host was not waiting (the fixed shell reads
     /// them at its next request, as the tokio driver does).
     inbox: Vec<CanFrame>,
+    /// When each data request went on the bus (the device's request `n` is entry `n - 1`).
+    sent_at: Vec<u64>,
 }
 
 impl World {
@@ -169,11 +194,18 @@ impl World {
             down: VirtualLink::new(bus.clone(), seed),
             up: VirtualLink::new(bus, seed ^ 1),
             inbox: Vec::new(),
+            sent_at: Vec::new(),
         }
     }
 
     fn send_from_host(&mut self, host: &mut dyn Host) {
         while let Some(f) = host.poll_transmit() {
+            if matches!(
+                CanMessage::decode(BASE, &f),
+                Ok(CanMessage::Request(CanRequest::ShortData))
+            ) {
+                self.sent_at.push(self.t);
+            }
             self.down.send(self.t, &can_frame_bytes(&f));
         }
     }
@@ -238,6 +270,10 @@ impl World {
         loop {
             self.send_from_host(host);
             if let Some(o) = host.poll_outcome() {
+                // As the tokio shell does once the frames received are handled: a request
+                // held back behind the answered one goes out.
+                host.handle_timeout(self.t);
+                self.send_from_host(host);
                 return o;
             }
             let next = self
@@ -249,24 +285,35 @@ impl World {
     }
 }
 
+/// A run of polls: (poll number, outcome), the host's (timeouts, late or stale frames), when
+/// each data request went on the bus, and when each poll returned.
+struct Run {
+    out: Vec<(u64, Outcome)>,
+    counts: (u64, u64),
+    sent_at: Vec<u64>,
+    returned_at: Vec<u64>,
+}
+
 /// Polls `count` times every `period` (0: back to back), the bridge's `interval` with
-/// `MissedTickBehavior::Delay`. Returns (request number, outcome) and the host's counts.
-fn poll(
-    host: &mut dyn Host,
-    core: NetftCanCore,
-    period: u64,
-    count: u64,
-) -> (Vec<(u64, Outcome)>, (u64, u64)) {
+/// `MissedTickBehavior::Delay`.
+fn poll(host: &mut dyn Host, core: NetftCanCore, period: u64, count: u64) -> Run {
     let mut world = World::new(core, 7);
     let mut out = Vec::new();
+    let mut returned_at = Vec::new();
     let mut tick = 0;
     for n in 1..=count {
         world.idle_until(host, tick);
         let started = world.t;
         out.push((n, world.request(host)));
+        returned_at.push(world.t);
         tick = (started + period).max(world.t);
     }
-    (out, host.counts())
+    Run {
+        out,
+        counts: host.counts(),
+        sent_at: world.sent_at,
+        returned_at,
+    }
 }
 
 /// Request 5 answered 60 ms late; every other request takes `service` of the device's time.
@@ -279,17 +326,57 @@ fn late_device(service: u64) -> NetftCanCore {
 }
 
 fn fixed() -> Fixed {
-    Fixed(NetftCanSession::new(BASE, TIMEOUT, 0))
+    Fixed(NetftCanSession::new(BASE, TIMEOUT, 0), 0)
 }
 
-/// Samples whose Fx is not their own request's number.
+/// Samples whose Fx is not the number of the request they are returned for: (request, Fx).
 fn behind(out: &[(u64, Outcome)]) -> Vec<(u64, i16)> {
     out.iter()
-        .filter_map(|&(n, o)| match o {
-            Outcome::Sample(fx) if i64::from(fx) != n as i64 => Some((n, fx)),
+        .filter_map(|&(_, o)| match o {
+            Outcome::Sample { request, fx, .. } if i64::from(fx) != request as i64 => {
+                Some((request, fx))
+            }
             _ => None,
         })
         .collect()
+}
+
+/// Samples stamped later than their data can be: after the request that produced them (Fx)
+/// went on the bus. (request, Fx, stamp, that request's send time.)
+fn stamped_young(run: &Run) -> Vec<(u64, i16, u64, u64)> {
+    run.out
+        .iter()
+        .filter_map(|&(_, o)| match o {
+            Outcome::Sample {
+                request,
+                fx,
+                requested_ns,
+            } => {
+                let sent = run.sent_at[usize::try_from(fx).unwrap() - 1];
+                (requested_ns > sent).then_some((request, fx, requested_ns, sent))
+            }
+            Outcome::Timeout => None,
+        })
+        .collect()
+}
+
+/// The most a consumer's sample age (counted from the stamp) reached before the next sample,
+/// over the run, and the polls' samples in order: (returned at, stamp).
+fn peak_age(run: &Run) -> u64 {
+    let samples: Vec<(u64, u64)> = run
+        .out
+        .iter()
+        .zip(&run.returned_at)
+        .filter_map(|((_, o), at)| match o {
+            Outcome::Sample { requested_ns, .. } => Some((*at, *requested_ns)),
+            Outcome::Timeout => None,
+        })
+        .collect();
+    samples
+        .windows(2)
+        .map(|w| w[1].0 - w[0].1)
+        .max()
+        .unwrap_or(0)
 }
 
 fn timeouts(out: &[(u64, Outcome)]) -> Vec<u64> {
@@ -301,6 +388,8 @@ fn timeouts(out: &[(u64, Outcome)]) -> Vec<u64> {
 
 /// The periods of the VM's runs: back to back, 2 ms (500 Hz), 10 ms.
 const PERIODS: [u64; 3] = [0, 2 * MS, 10 * MS];
+/// Request to complete reply on the idle bus: 130 µs each way.
+const ANSWER: u64 = 260 * US;
 
 #[test]
 fn the_legacy_driver_stays_behind_after_a_late_reply() {
@@ -308,13 +397,16 @@ fn the_legacy_driver_stays_behind_after_a_late_reply() {
     // TCG VM): after the late burst the legacy driver takes the oldest reply still in flight
     // for each new request, and the device's backlog never drains.
     for (period, service) in [(0, 500 * US), (2 * MS, 2500 * US), (10 * MS, 10_500 * US)] {
-        let (out, (timeouts_n, _stale)) =
-            poll(&mut Legacy::default(), late_device(service), period, 40);
-        let behind = behind(&out);
-        println!("legacy, period {period} ns: behind {behind:?}, timeouts {timeouts_n}");
+        let run = poll(&mut Legacy::default(), late_device(service), period, 40);
+        let behind = behind(&run.out);
+        println!(
+            "legacy, period {period} ns: behind {behind:?}, timeouts {}",
+            run.counts.0
+        );
         assert!(
             behind.iter().any(|(n, _)| *n == 40),
-            "period {period}: the legacy driver caught up: {out:?}"
+            "period {period}: the legacy driver caught up: {:?}",
+            run.out
         );
         assert!(behind.len() >= 30, "period {period}: {behind:?}");
     }
@@ -325,37 +417,57 @@ fn the_legacy_driver_takes_a_late_reply_for_a_later_request_even_with_an_instant
     // With an instant device the legacy driver catches up (the queue is discarded), but the
     // first reply after the burst, 5's, is still returned for request 8.
     for period in PERIODS {
-        let (out, counts) = poll(&mut Legacy::default(), late_device(0), period, 40);
-        assert_eq!(behind(&out), [(8, 5)], "period {period}");
-        assert_eq!(counts, (3, 6), "period {period}");
+        let run = poll(&mut Legacy::default(), late_device(0), period, 40);
+        assert_eq!(behind(&run.out), [(8, 5)], "period {period}");
+        assert_eq!(run.counts, (3, 6), "period {period}");
     }
 }
 
 #[test]
 fn after_a_late_reply_every_sample_answers_its_own_request() {
+    // Before one request on the bus at a time, 6 and 7 (and 8 with 10.5 ms per request) were
+    // sent while the device worked on 5, timed out and their replies were dropped as stale:
+    // 3 (4) timeouts and 6 (8) stale frames, and 60 ms or more without a sample. Now 6 is held
+    // back until 5's reply comes; that reply is 5's sample (late, stamped at 5's send time),
+    // then 6 goes out: 1 timeout, 2 late frames, whatever the period and the device's speed.
     for period in PERIODS {
         for service in [0, 500 * US, 2500 * US, 10_500 * US] {
-            let (out, (timeouts_n, stale)) = poll(&mut fixed(), late_device(service), period, 40);
+            let mut host = fixed();
+            let run = poll(&mut host, late_device(service), period, 40);
+            let st = host.0.stats();
             println!(
-                "fixed, period {period} ns, service {service} ns: timeouts {:?}, stale {stale}",
-                timeouts(&out)
+                "fixed, period {period} ns, service {service} ns: timeouts {:?}, late frames {}, peak age {} ns",
+                timeouts(&run.out),
+                run.counts.1,
+                peak_age(&run)
             );
+            assert_eq!(behind(&run.out), [], "period {period}, service {service}");
             assert_eq!(
-                behind(&out),
+                stamped_young(&run),
                 [],
-                "period {period}, service {service}: {out:?}"
-            );
-            // Requests 5..: 5 times out (its answer takes 60 ms), and so do the requests sent
-            // while the device works on it, until the one whose answer comes within 20 ms.
-            // 5 times out (its answer takes 60 ms), and so do 6 and 7, sent while the device
-            // works on it; with 10.5 ms per request, 8's answer comes 31.5 ms after the burst
-            // starts, so 8 times out too. Each timed-out request's reply came late and was
-            // dropped as stale: two frames each.
-            let want: u64 = if service > TIMEOUT / 2 { 4 } else { 3 };
-            assert_eq!(
-                (timeouts(&out), timeouts_n, stale),
-                ((5..5 + want).collect::<Vec<u64>>(), want, 2 * want),
                 "period {period}, service {service}"
+            );
+            assert_eq!(
+                (timeouts(&run.out), run.counts),
+                (vec![5], (1, 2)),
+                "period {period}, service {service}"
+            );
+            // Poll 6 returns 5's late sample, stamped when 5 went on the bus; poll 7 joins 6.
+            assert!(
+                matches!(run.out[5].1, Outcome::Sample { request: 5, fx: 5, requested_ns }
+                    if requested_ns == run.sent_at[4]),
+                "{:?}",
+                run.out[5]
+            );
+            assert_eq!((st.late_replies, st.held, st.expired), (1, 1, 0));
+            assert_eq!(run.sent_at.len(), 39, "40 polls, one joined its request");
+            // The age of the newest sample peaks as 5's reply comes: 5 was sent right after
+            // 4's sample (at most one period later) and answered 60 ms (plus its service
+            // time) after.
+            assert!(
+                peak_age(&run) <= period.max(ANSWER + service) + 60 * MS + service + ANSWER,
+                "period {period}, service {service}: {}",
+                peak_age(&run)
             );
         }
     }
@@ -363,48 +475,112 @@ fn after_a_late_reply_every_sample_answers_its_own_request() {
 
 #[test]
 fn exact_counts_with_an_instant_device() {
-    // The device needs no time apart from request 5 (60 ms): request 5 is sent at the end of
-    // request 4; requests are 20 ms apart while each times out, so 5, 6 and 7 time out and the
-    // burst at 60 ms brings 5's, 6's and 7's replies (6 stale frames), then 8's, fresh.
-    // Polled every 10 ms the requests go out on the 10 ms grid after the timeouts, same count.
-    let expect = [(0, 3), (2 * MS, 3), (10 * MS, 3)];
-    for (period, want) in expect {
-        let (out, (timeouts_n, stale)) = poll(&mut fixed(), late_device(0), period, 40);
-        assert_eq!(behind(&out), [], "{out:?}");
+    // The device needs no time apart from request 5 (60 ms): 5 times out at 20 ms, 6 is held
+    // back 40 ms minus the period (asked for one period after 5's timeout) until 5's reply,
+    // then answered at once.
+    for period in PERIODS {
+        let mut host = fixed();
+        let run = poll(&mut host, late_device(0), period, 40);
+        let st = host.0.stats();
+        assert_eq!(behind(&run.out), [], "{:?}", run.out);
         assert_eq!(
-            (timeouts(&out), timeouts_n, stale),
-            ((5..5 + want).collect::<Vec<u64>>(), want, 2 * want),
+            (timeouts(&run.out), run.counts),
+            (vec![5], (1, 2)),
+            "period {period}"
+        );
+        assert_eq!((st.samples, st.late_replies), (39, 1), "period {period}");
+        // 5 went on the bus at sent_at[4]; its reply 60 ms later.
+        let five = run.sent_at[4];
+        assert_eq!(
+            run.sent_at[5],
+            five + 60 * MS + ANSWER,
+            "6 goes out on 5's reply"
+        );
+        // 6 is asked for as 5 times out (the period has passed by then).
+        assert_eq!(st.held_ns, 60 * MS + ANSWER - TIMEOUT);
+        assert_eq!(st.max_answer_ns, 60 * MS + ANSWER);
+    }
+}
+
+#[test]
+fn a_lost_request_is_given_up_after_one_horizon() {
+    // Request 5 is never answered; the device answers every other one at once. Before one
+    // request on the bus at a time, 6's reply was taken for 5's (stale), and so on, until a
+    // resync after the FIFO had not emptied for a horizon: 5..=8 timed out, 6 stale frames,
+    // up to two horizons without a sample. Now 6 waits until 5 is given up (one horizon after
+    // it went out), goes out and is answered: its sample is stamped at 5's send time (the
+    // reply might have been 5's), 7's at its own. 39 samples, all attributed right.
+    for period in PERIODS {
+        let mut core = NetftCanCore::new(BASE);
+        core.set_answer_delay(Box::new(|n| (n != 5).then_some(0)));
+        let mut host = fixed();
+        let run = poll(&mut host, core, period, 40);
+        let st = host.0.stats();
+        println!(
+            "lost request, period {period} ns: timeouts {:?}, peak age {} ns, stats {st:?}",
+            timeouts(&run.out),
+            peak_age(&run)
+        );
+        assert_eq!(behind(&run.out), [], "{:?}", run.out);
+        assert_eq!(stamped_young(&run), []);
+        assert_eq!(timeouts(&run.out), [5], "period {period}");
+        assert_eq!(run.counts, (1, 0));
+        assert_eq!((st.expired, st.held, st.late_replies), (1, 1, 0));
+        assert_eq!(st.samples, 39);
+        let horizon = 4 * TIMEOUT;
+        assert_eq!(
+            run.sent_at[5],
+            run.sent_at[4] + horizon + 1,
+            "6 after the give-up"
+        );
+        assert_eq!(
+            run.out[5].1,
+            Outcome::sample(6, 6, run.sent_at[4]),
+            "period {period}"
+        );
+        assert!(matches!(
+            run.out.last(),
+            Some((
+                40,
+                Outcome::Sample {
+                    request: 40,
+                    fx: 40,
+                    ..
+                }
+            ))
+        ));
+        // No sample for about one horizon: from 4's request (its sample's stamp) to 6's
+        // reply, 4's answer or one period, the horizon, and 6's answer.
+        assert_eq!(
+            peak_age(&run),
+            period.max(ANSWER) + horizon + 1 + ANSWER,
             "period {period}"
         );
     }
 }
 
 #[test]
-fn a_lost_request_resyncs_within_two_horizons() {
-    // Request 5 is never answered; the device answers every other one at once. 6's reply is
-    // taken for 5's (stale), 6 times out, 7's reply for 6's, and so on: no wrong sample, but
-    // no fresh one either, until the FIFO has not been empty for a horizon (80 ms); then a
-    // request waits until the outstanding ones have expired, goes out alone, and the session
-    // is in step again.
+fn a_reply_later_than_the_horizon_is_never_stamped_younger_than_its_data() {
+    // Outside the session's assumption: 5 is answered after 100 ms, past the 80 ms horizon.
+    // 5 is given up and 6 sent (and times out); 5's reply then comes and is taken for 6's,
+    // but stamped at 5's send time (the first reply after a give-up); 6's own reply, right
+    // behind it, finds nothing unanswered and is dropped (unsolicited): 7, held back until
+    // then, is in step again.
     for period in PERIODS {
         let mut core = NetftCanCore::new(BASE);
-        core.set_answer_delay(Box::new(|n| (n != 5).then_some(0)));
+        core.set_answer_delay(Box::new(|n| Some(if n == 5 { 100 * MS } else { 0 })));
         let mut host = fixed();
-        let (out, (timeouts_n, stale)) = poll(&mut host, core, period, 40);
+        let run = poll(&mut host, core, period, 40);
         let st = host.0.stats();
-        println!(
-            "lost request, period {period} ns: timeouts {:?}, stale {stale}, stats {st:?}",
-            timeouts(&out)
+        assert_eq!(stamped_young(&run), [], "period {period}");
+        assert_eq!(behind(&run.out), [(6, 5)], "period {period}");
+        assert!(
+            run.out
+                .contains(&(7, Outcome::sample(6, 5, run.sent_at[4]))),
+            "{:?}",
+            run.out
         );
-        assert_eq!(behind(&out), [], "{out:?}");
-        // 5..=8 time out (20 ms each, 80 ms of FIFO never empty); 6's, 7's and 8's replies
-        // were taken for 5's, 6's and 7's (6 stale frames); 9 waits until 8 has expired (the
-        // one request given up), goes out alone and is answered: 36 samples, all fresh.
-        assert_eq!(timeouts(&out), [5, 6, 7, 8], "period {period}");
-        assert_eq!((timeouts_n, stale), (4, 6));
-        assert_eq!((st.resyncs, st.expired, st.stale_replies), (1, 1, 3));
-        assert_eq!(st.samples, 36);
-        assert!(matches!(out.last(), Some((40, Outcome::Sample(40)))));
+        assert_eq!((st.expired, st.unsolicited), (1, 1), "period {period}");
     }
 }
 
@@ -450,17 +626,40 @@ mod properties {
             period in prop_oneof![Just(0u64), 0..12 * MS],
         ) {
             let disturbed = delays.len() as u64;
-            let mut host = Fixed(NetftCanSession::new(BASE, TIMEOUT, 0));
-            // Enough clean requests afterwards to cover two horizons of resync and timeouts.
+            let answers = delays.clone();
+            let mut host = Fixed(NetftCanSession::new(BASE, TIMEOUT, 0), 0);
+            // Enough clean requests afterwards to cover a horizon and the timeouts.
             let count = disturbed + 30;
-            let (out, _) = poll(&mut host, device(delays), period, count);
-            prop_assert_eq!(behind(&out), vec![], "{:?}", out);
+            let run = poll(&mut host, device(delays), period, count);
+            prop_assert_eq!(behind(&run.out), vec![], "{:?}", run.out);
+            prop_assert_eq!(stamped_young(&run), vec![]);
             // In step again: the last requests are answered fresh.
-            let tail: Vec<_> = out.iter().rev().take(3).map(|(_, o)| *o).collect();
+            let tail: Vec<_> = run.out.iter().rev().take(3).map(|(_, o)| *o).collect();
             prop_assert!(
-                tail.iter().all(|o| matches!(o, Outcome::Sample(_))),
-                "not back in step: {:?} (stats {:?})", out, host.0.stats()
+                tail.iter().all(|o| matches!(o, Outcome::Sample { .. })),
+                "not back in step: {:?} (stats {:?})", run.out, host.0.stats()
             );
+            // The session adds no silence of its own (a bound of this test): the age of the
+            // newest sample (counted from its request) grows at most by two of the device's
+            // answers, two periods, and a horizon (and a nanosecond) for each request never
+            // answered among those that a gap spans. A gap spans the lost requests between two
+            // samples, and one more before the first when that one is stamped at a given-up
+            // request: the most lost requests with at most one answered among them.
+            let answer = answers.iter().flatten().max().copied().unwrap_or(0) + ANSWER;
+            let mut lost = 0u64;
+            for i in 0..answers.len() {
+                let (mut answered, mut n) = (0, 0u64);
+                for d in &answers[i..] {
+                    answered += usize::from(d.is_some());
+                    if answered > 1 {
+                        break;
+                    }
+                    n += u64::from(d.is_none());
+                }
+                lost = lost.max(n);
+            }
+            let bound = 2 * answer + 2 * period.max(ANSWER) + lost * (HORIZON + 1);
+            prop_assert!(peak_age(&run) <= bound, "{} > {}", peak_age(&run), bound);
         }
     }
 }

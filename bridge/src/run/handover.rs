@@ -470,6 +470,7 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
         taps: rec.taps,
         capture: rec.capture,
         serial_link: Some(*link_stats.lock().unwrap_or_else(|p| p.into_inner())),
+        netft_can: None,
     })
 }
 

@@ -99,6 +99,9 @@ pub struct RunReport {
     /// The MTw station's serial-link counters (handover runs): frames, garbage bytes skipped
     /// while resynchronising, reconnects.
     pub serial_link: Option<drivers::xsens::driver::LinkStats>,
+    /// The Net F/T CAN session's counters (runs with `transport = "can"`): timeouts, stale
+    /// replies, expired requests, resyncs, the largest gap between samples.
+    pub netft_can: Option<drivers::netft_can::session::CanSessionStats>,
 }
 
 impl RunReport {
@@ -147,6 +150,28 @@ impl RunReport {
                 } else {
                     String::new()
                 }
+            ));
+        }
+        if let Some(c) = &self.netft_can {
+            let g = &c.max_gap;
+            s.push_str(&format!(
+                "\n  netft can: samples {} ({} late), timeouts {}, expired {}, unsolicited {}, held {} ({:.1} ms in all), incomplete {}, slowest answer {:.1} ms\n  netft can: largest gap between samples {:.1} ms, request of one to arrival of the next (ended at {:.3} s: {} timeouts, {} late, {} expired, {} held for {:.1} ms)",
+                c.samples,
+                c.late_replies,
+                c.timeouts,
+                c.expired,
+                c.unsolicited,
+                c.held,
+                c.held_ns as f64 / 1e6,
+                c.incomplete,
+                c.max_answer_ns as f64 / 1e6,
+                g.ns as f64 / 1e6,
+                g.end_ns as f64 / 1e9,
+                g.timeouts,
+                g.late_replies,
+                g.expired,
+                g.held,
+                g.held_ns as f64 / 1e6,
             ));
         }
         if !self.rt_refusals.is_empty() {
@@ -288,6 +313,8 @@ struct Devices {
     commands_sent: Arc<std::sync::atomic::AtomicU64>,
     /// The command sender thread: parked until the RT thread wakes it.
     sender: CommandSender,
+    /// The Net F/T CAN driver's counters (`transport = "can"`).
+    netft_can: Option<Arc<drivers::netft_can::CanStats>>,
 }
 
 /// The thread that sends the RT thread's velocity commands: it parks, and the RT thread's
@@ -322,10 +349,15 @@ async fn connect(
     let Some(n) = &cfg.sensors.netft else {
         bail!("sensors.netft is required");
     };
-    match n.transport {
-        crate::config::NetFtTransport::Udp => connect_netft_udp(n, netft_slot, taps.netft).await?,
-        crate::config::NetFtTransport::Can => connect_netft_can(n, netft_slot, taps.netft).await?,
-    }
+    let netft_can = match n.transport {
+        crate::config::NetFtTransport::Udp => {
+            connect_netft_udp(n, netft_slot, taps.netft).await?;
+            None
+        }
+        crate::config::NetFtTransport::Can => {
+            Some(connect_netft_can(n, cfg.safety.netft_max_age_ms, netft_slot, taps.netft).await?)
+        }
+    };
 
     let Some(s) = cfg.sawyer() else {
         bail!("robot.sawyer is required");
@@ -426,6 +458,7 @@ async fn connect(
         client,
         commands_sent,
         sender,
+        netft_can,
     })
 }
 
@@ -579,13 +612,17 @@ pub(crate) fn wrench_sample(
 }
 
 /// The Net F/T over CAN: open the interface, the calibration (from the file or READCALINFO),
-/// first sample, the device's bias, then a task polling short data at `poll_hz`. A lost reply
-/// publishes nothing: the RT thread's F/T age budget turns a silent bus into a safe stop.
+/// first sample, the device's bias, then a task polling short data at `poll_hz`. Samples are
+/// stamped with their request's send time, so the RT thread's F/T age budget (`budget_ms`)
+/// sees how old a late reply's data may be, and turns a silent bus into a safe stop; the
+/// session's horizon comes from that budget ([`crate::config::NetFtCanConfig::horizon_ms`]).
+/// Returns the driver's counters.
 async fn connect_netft_can(
     n: &crate::config::NetFtConfig,
+    budget_ms: f64,
     mut netft_slot: crate::rt::SlotWriter<WrenchSample>,
     tap: drivers::tap::WireTap,
-) -> Result<()> {
+) -> Result<Arc<drivers::netft_can::CanStats>> {
     use drivers::netft_can::NetftCanDriver;
     use protocol::netft::can::CanSample;
     let Some(c) = &n.can else {
@@ -605,13 +642,15 @@ async fn connect_netft_can(
         (None, None) => bail!("sensors.netft.can: no calibration and no address"),
     };
     let timeout = Duration::from_secs_f64(c.reply_timeout_ms / 1000.0);
+    let horizon = Duration::from_secs_f64(c.horizon_ms(budget_ms).max(c.reply_timeout_ms) / 1000.0);
     let driver = NetftCanDriver::open_with_tap(&c.interface, c.base_id, timeout, Some(tap))
         .with_context(|| {
             format!(
                 "opening {} for the Net F/T (is the interface up? `ip link set {} up type can bitrate …`)",
                 c.interface, c.interface
             )
-        })?;
+        })?
+        .with_horizon(horizon);
     let first = async {
         loop {
             match driver.read_short().await {
@@ -636,6 +675,7 @@ async fn connect_netft_can(
     }
     let period = Duration::from_secs_f64(1.0 / f64::from(c.poll_hz));
     let stats = driver.stats();
+    let counters = Arc::clone(&stats);
     tokio::spawn(async move {
         let mut tick = tokio::time::interval(period);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -647,7 +687,7 @@ async fn connect_netft_can(
                     if let CanSample::Short(short) = r.sample {
                         // The 16-bit status is the upper half of the status word (inferred).
                         netft_slot.publish(
-                            r.mono_ns,
+                            r.requested_ns,
                             wrench_sample(
                                 &cal.counts16_wrench(&short.counts, &scale_factors),
                                 protocol::netft::StatusWord::from_upper_half(short.status),
@@ -671,7 +711,7 @@ async fn connect_netft_can(
             }
         }
     });
-    Ok(())
+    Ok(counters)
 }
 
 /// Runs the experiment described by `loaded` until a stop: paper B's transport on a Sawyer
@@ -769,6 +809,7 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
     runtime.block_on(async { tokio::time::sleep(Duration::from_millis(20)).await });
     devices.sender.stop();
     let commands_sent = devices.commands_sent.load(Ordering::Relaxed);
+    let netft_can = devices.netft_can.as_ref().map(|c| c.session());
     drop(devices.client);
     runtime.shutdown_timeout(Duration::from_millis(200));
     let (cycles, timing, stop_reason, stop_mono_ns) = rt_result.map_err(|_| {
@@ -797,6 +838,7 @@ pub fn run(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
         taps: rec.taps,
         capture: rec.capture,
         serial_link: None,
+        netft_can,
     })
 }
 

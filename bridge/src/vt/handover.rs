@@ -742,6 +742,7 @@ fn motion_report(
             taps: rec.taps,
             capture: rec.capture,
             serial_link: Some(serial),
+            netft_can: None,
         },
         timing,
     ))

@@ -617,6 +617,7 @@ pub fn run(
             taps: rec.taps,
             capture: rec.capture,
             serial_link: None,
+            netft_can: None,
         },
         trace,
         held_window_ns: gripped_ns.map(|g| (g, let_go_ns.unwrap_or(u64::MAX))),

@@ -4,12 +4,12 @@
 //! The device answers each one-byte request on the base identifier: short data as two frames
 //! on base+5 and base+6 (documented), long data on base+1..=base+4 (inferred, see
 //! `docs/protocols/netft.md`). A new request aborts a reply still in progress, so the driver
-//! sends one request at a time and waits for its reply or a timeout.
+//! keeps one request on the bus at a time ([`session`]).
 //!
 //! Both are thin shells over sans-IO state machines that the lock-step tests drive too: the
-//! driver over [`session::NetftCanSession`] (which request a reply answers, timeouts, stale
-//! replies), the emulator over [`core::NetftCanCore`] (in-order answers, bias, a configurable
-//! per-request answer delay).
+//! driver over [`session::NetftCanSession`] (which request a reply answers, timeouts, late
+//! replies, the horizon), the emulator over [`core::NetftCanCore`] (in-order answers, bias, a
+//! configurable per-request answer delay).
 
 pub mod core;
 pub mod session;
@@ -63,27 +63,35 @@ pub struct CanStats {
     pub malformed: AtomicU64,
     /// Requests that timed out.
     pub timeouts: AtomicU64,
-    /// Frames of replies to requests that had already timed out (a reply that came after its
-    /// timeout), dropped: each complete reply answers the oldest outstanding request
-    /// ([`session`]), so no later sample is read one reply behind.
-    pub stale: AtomicU64,
-    /// Outstanding requests given up past the horizon ([`session`]).
+    /// Frames of late replies (after their request's timeout; still that request's sample,
+    /// [`session`]).
+    pub late: AtomicU64,
+    /// Requests given up past the horizon ([`session`]).
     pub expired: AtomicU64,
-    /// Requests held back until every outstanding one was answered or expired ([`session`]).
-    pub resyncs: AtomicU64,
+    /// Requests held back until the one before was answered or given up ([`session`]).
+    pub held: AtomicU64,
     /// Replies the device abandoned half way.
     pub incomplete: AtomicU64,
+    /// The driver's session counters, all of them ([`Self::session`]).
+    session: std::sync::Mutex<CanSessionStats>,
 }
 
 impl CanStats {
+    /// A copy of the driver's session counters (largest gap between samples, hold times,
+    /// ...); all zero for an emulator.
+    pub fn session(&self) -> CanSessionStats {
+        *self.session.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     fn mirror_session(&self, s: &CanSessionStats) {
+        *self.session.lock().unwrap_or_else(|e| e.into_inner()) = *s;
         self.sent.store(s.sent, Ordering::Relaxed);
         self.received.store(s.received, Ordering::Relaxed);
         self.malformed.store(s.malformed, Ordering::Relaxed);
         self.timeouts.store(s.timeouts, Ordering::Relaxed);
-        self.stale.store(s.stale, Ordering::Relaxed);
+        self.late.store(s.late, Ordering::Relaxed);
         self.expired.store(s.expired, Ordering::Relaxed);
-        self.resyncs.store(s.resyncs, Ordering::Relaxed);
+        self.held.store(s.held, Ordering::Relaxed);
         self.incomplete.store(s.incomplete, Ordering::Relaxed);
     }
 
@@ -169,9 +177,16 @@ fn in_range(base: u32, id: u32) -> bool {
 /// A force/torque sample read over CAN.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CanWrench {
-    /// Receive time of the reply's last frame, monotonic ns ([`crate::netft::mono_ns`], the
-    /// clock of the UDP driver too).
+    /// The driver's number of the request it answers (from 1).
+    pub request: u64,
+    /// When that request was sent, monotonic ns ([`crate::netft::mono_ns`], the clock of the
+    /// UDP driver too): the device copies its data at the request, so the data are no older.
+    /// Count the sample's age from here.
+    pub requested_ns: u64,
+    /// Receive time of the reply's last frame (same clock).
     pub mono_ns: u64,
+    /// The reply came after the reply timeout.
+    pub late: bool,
     /// The raw sample (counts, status, sample number).
     pub sample: CanSample,
 }
@@ -305,10 +320,14 @@ impl NetftCanDriver {
         }
     }
 
-    /// Sends `request` and waits for its reply. Replies that come after their request timed
-    /// out are attributed to it and dropped as stale by the session (they answer the oldest
-    /// outstanding request), so no later sample is read one reply behind. Bias and
-    /// clear-latch have no reply: they are sent and answered with [`NetftCanError::Timeout`].
+    /// Asks for `request` and returns the next sample: the reply to this request, or a late
+    /// reply to an earlier one (which the session attributes to its own request and stamps
+    /// with that request's send time, [`CanWrench::requested_ns`]), the newest if several came
+    /// at once. While an earlier request is unanswered this one is held back (one request on
+    /// the bus at a time); while a request is still within its timeout the call waits for it
+    /// instead of sending another ([`session`]). [`NetftCanError::Timeout`] when the request
+    /// got nothing within the reply timeout. Bias and clear-latch have no reply: they are sent
+    /// and answered with [`NetftCanError::Timeout`].
     pub async fn request(&self, request: CanRequest) -> Result<CanWrench, NetftCanError> {
         let number = self.session().request(crate::netft::mono_ns(), request);
         let result = self.wait(number).await;
@@ -316,30 +335,60 @@ impl NetftCanDriver {
         result
     }
 
+    /// Takes the session's events: the newest sample, and whether request `number` timed out.
+    fn take_events(&self, number: u64, newest: &mut Option<CanWrench>) -> bool {
+        let mut s = self.session();
+        let mut timed_out = false;
+        while let Some(event) = s.poll_event() {
+            match event {
+                CanEvent::Sample {
+                    request,
+                    requested_ns,
+                    mono_ns,
+                    late,
+                    sample,
+                } => {
+                    *newest = Some(CanWrench {
+                        request,
+                        requested_ns,
+                        mono_ns,
+                        late,
+                        sample,
+                    });
+                }
+                CanEvent::Timeout { request } => timed_out |= request == number,
+            }
+        }
+        timed_out
+    }
+
     async fn wait(&self, number: Option<u64>) -> Result<CanWrench, NetftCanError> {
         self.flush().await?;
         let Some(number) = number else {
             return Err(self.timeout_error());
         };
+        let mut newest = None;
         loop {
-            let deadline = {
-                let mut s = self.session();
-                while let Some(event) = s.poll_event() {
-                    match event {
-                        CanEvent::Sample {
-                            request,
-                            mono_ns,
-                            sample,
-                        } if request == number => return Ok(CanWrench { mono_ns, sample }),
-                        CanEvent::Timeout { request } if request == number => {
-                            return Err(self.timeout_error());
-                        }
-                        _ => {}
+            let timed_out = self.take_events(number, &mut newest);
+            if newest.is_some() {
+                // Frames already queued may hold a newer reply: read them first.
+                while let Ok(frame) = self.socket.try_read_frame() {
+                    if let Some(frame) = self.ours(&frame) {
+                        self.session().handle_frame(crate::netft::mono_ns(), &frame);
                     }
                 }
-                s.poll_timeout()
-            };
+                self.take_events(number, &mut newest);
+                // Then a request held back behind the answered one goes out.
+                self.session().handle_timeout(crate::netft::mono_ns());
+            }
             self.flush().await?;
+            if let Some(w) = newest {
+                return Ok(w);
+            }
+            if timed_out {
+                return Err(self.timeout_error());
+            }
+            let deadline = self.session().poll_timeout();
             let wait = deadline.map_or(self.timeout, |d| {
                 Duration::from_nanos(d.saturating_sub(crate::netft::mono_ns()))
             });

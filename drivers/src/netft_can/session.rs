@@ -1,42 +1,37 @@
 //! The bridge's side of the Net F/T CAN interface, sans-IO: it numbers the data requests,
-//! remembers which are outstanding, assembles reply frames and decides which request each
+//! keeps one on the bus at a time, assembles reply frames and decides which request each
 //! complete reply answers. Fed `(frame, now)` and request calls; polled for the frames to send,
-//! for events (a sample for the current request, a timeout) and for its next timeout. The tokio
+//! for events (a sample, a timeout) and for its next timeout. The tokio
 //! [`super::NetftCanDriver`] and the lock-step tests drive the same session.
 //!
-//! # Which request a reply answers
+//! # One request on the bus
 //!
-//! Replies carry no request number (the 16-bit sample number is the device's own counter). A
-//! device answers in order, so a complete reply answers the **oldest** outstanding request. The
-//! session keeps a bounded FIFO of the data requests sent and not yet answered (each with its
-//! send time) and pops the oldest for every complete reply: if that is the current request the
-//! reply becomes a [`CanEvent::Sample`]; otherwise (a request that already timed out) the
-//! reply is stale, counted and dropped. A timed-out request stays outstanding, because its
-//! reply may still come.
+//! Replies carry no request number (the 16-bit sample number is the device's own counter), and
+//! the device copies its data into the reply when a request arrives (Net F/T manual §15). The
+//! session therefore sends a data request only when no earlier one is **unanswered**: a request
+//! asked for while one is unanswered is held back (`held`) until that one is answered or
+//! given up; it goes out at the next [`NetftCanSession::handle_timeout`], after the frames
+//! already received. A complete reply then answers the one unanswered request, whether it came
+//! within the reply timeout (a sample for the current request) or after it (`late`: still
+//! that request's sample, delivered as such). Every sample carries its request's send time
+//! (`requested_ns`): the device cannot have copied its data before, so an age counted from it
+//! is never too small, however late the reply came.
 //!
-//! # The horizon
+//! The reply timeout only reports (a [`CanEvent::Timeout`] for the caller, `timeouts`); the
+//! request stays unanswered. A request unanswered for longer than the **horizon** is given up
+//! (`expired`) and a held one goes out. The session assumes that the device answers every
+//! request it answers at all within the horizon. A reply later than that, if it comes while
+//! nothing is unanswered, is still the given-up request's (delivered late); if it comes after
+//! the next request went out it is taken for that one, and so the first reply after a give-up
+//! is stamped with the given-up request's send time (its data is no older than that). Choose
+//! the horizon from the device's timing and the consumer's age budget: a lost request leaves
+//! the consumer without a sample for about one horizon.
 //!
-//! A request outstanding for longer than the **horizon** (default
-//! [`DEFAULT_HORIZON_TIMEOUTS`] reply timeouts) is taken as lost and dropped from the FIFO
-//! (`expired`): the session assumes that the device answers every request it answers at all
-//! within the horizon. A reply later than that would be attributed to a younger request.
-//!
-//! Two rules keep a lost request (never answered) from shifting every later reply onto the
-//! request before it, which would make the session drop fresh replies as stale for good:
-//!
-//! - A reply that the device abandoned half way (a first frame followed by the first frame of
-//!   the next reply, as a device does when a new request aborts the reply in flight; or a last
-//!   frame without its first) still answers the oldest request: that entry is popped
-//!   (`incomplete`) and the FIFO stays aligned.
-//! - Resync: when the FIFO has not been empty for a whole horizon (every reply in that time
-//!   was taken as stale, or none came), the next request is held back until every outstanding
-//!   request has been answered or has expired (at most one more horizon); then it is sent with
-//!   the FIFO empty and the session is in step again (`resyncs`). Within the assumption (in
-//!   order, within the horizon) this never attributes a reply to the wrong request.
-//!
-//! Bias and clear-latch have no reply and are not outstanding. A request frame from another
-//! host on the bus (`foreign_requests`) would make the device answer out of our count: one
-//! host per sensor.
+//! A reply that the device abandoned half way (a first frame followed by the first frame of
+//! the next reply; or a last frame without its first) still accounts for the unanswered
+//! request (`incomplete`). Bias and clear-latch have no reply and are sent at once. A request
+//! frame from another host on the bus (`foreign_requests`) would make the device answer out of
+//! our count: one host per sensor.
 //!
 //! No allocation after [`NetftCanSession::new`]: the queues are preallocated and bounded.
 
@@ -45,8 +40,6 @@ use std::collections::VecDeque;
 use protocol::netft::can::{CanAssembler, CanFrame, CanMessage, CanRequest, CanSample};
 use serde::{Deserialize, Serialize};
 
-/// Most data requests outstanding at once; a further one drops the oldest (`expired`).
-pub const MAX_OUTSTANDING: usize = 32;
 /// The default horizon in reply timeouts.
 pub const DEFAULT_HORIZON_TIMEOUTS: u64 = 4;
 /// Frames waiting to be sent (one request at a time plus bias/latch).
@@ -57,16 +50,22 @@ const MAX_EVENTS: usize = 8;
 /// What happened to a request.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum CanEvent {
-    /// The reply to the current request, complete.
+    /// A complete reply: the sample of request `request`.
     Sample {
-        /// The session's number of the request (1 for the first data request).
+        /// The session's number of the request it answers (1 for the first data request).
         request: u64,
+        /// When that request was sent (ns, the session's clock): the sample's data is no
+        /// older. The first reply after a give-up carries the given-up request's send time.
+        requested_ns: u64,
         /// When its last frame arrived (ns, the session's clock).
         mono_ns: u64,
+        /// It came after its request's reply timeout.
+        late: bool,
         /// The sample.
         sample: CanSample,
     },
-    /// The current request got no complete reply within the timeout.
+    /// The current request got no complete reply within the timeout (it stays unanswered until
+    /// its reply comes or the horizon gives it up).
     Timeout {
         /// The session's number of the request.
         request: u64,
@@ -82,28 +81,55 @@ pub struct CanSessionStats {
     pub received: u64,
     /// Frames in range that did not decode (skipped).
     pub malformed: u64,
-    /// Data requests that timed out.
+    /// Data requests that got no reply within the reply timeout.
     pub timeouts: u64,
-    /// Frames of stale replies (replies to requests that had timed out), dropped.
-    pub stale: u64,
-    /// Stale replies (complete replies to requests that had timed out).
-    pub stale_replies: u64,
-    /// Complete replies while no request was outstanding (dropped).
+    /// Frames of late replies (replies after their request's timeout).
+    pub late: u64,
+    /// Late replies (delivered as samples of their request).
+    pub late_replies: u64,
+    /// Complete replies while no request was unanswered and none had been given up (dropped).
     pub unsolicited: u64,
-    /// Replies abandoned half way by the device (their request popped).
+    /// Replies abandoned half way by the device (their request accounted for).
     pub incomplete: u64,
-    /// Outstanding requests dropped past the horizon (or because the FIFO was full).
+    /// Requests given up past the horizon.
     pub expired: u64,
-    /// Requests held back until the FIFO emptied (see the module docs).
-    pub resyncs: u64,
+    /// Requests held back until the one before was answered or given up.
+    pub held: u64,
     /// Request frames of another host seen on the bus.
     pub foreign_requests: u64,
-    /// Samples delivered for the current request.
+    /// Samples delivered (on time and late).
     pub samples: u64,
+    /// Time requests spent held back, in all (ns).
+    pub held_ns: u64,
+    /// Longest time from a data request to its complete reply (ns).
+    pub max_answer_ns: u64,
+    /// The largest gap between two consecutive samples, and what happened in it.
+    pub max_gap: CanGap,
+}
+
+/// A gap between two consecutive samples: from the first one's request to the second one's
+/// arrival, the most the age of the newest sample (counted from its request) reached before
+/// the next came. With the counters' growth within it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CanGap {
+    /// Its length (ns).
+    pub ns: u64,
+    /// When the sample that ended it arrived (ns, the session's clock).
+    pub end_ns: u64,
+    /// Requests that timed out in it.
+    pub timeouts: u64,
+    /// Late replies in it.
+    pub late_replies: u64,
+    /// Requests given up in it.
+    pub expired: u64,
+    /// Requests held back in it.
+    pub held: u64,
+    /// Time held back in it (ns).
+    pub held_ns: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
-struct Outstanding {
+struct Sent {
     request: u64,
     sent_ns: u64,
 }
@@ -112,7 +138,9 @@ struct Outstanding {
 struct Current {
     request: u64,
     kind: CanRequest,
-    /// `None` while held back for a resync.
+    /// When it was asked for.
+    asked_ns: u64,
+    /// `None` while held back.
     deadline_ns: Option<u64>,
 }
 
@@ -123,16 +151,19 @@ pub struct NetftCanSession {
     timeout_ns: u64,
     horizon_ns: u64,
     next_request: u64,
-    outstanding: VecDeque<Outstanding>,
+    /// The data request sent and not yet answered (at most one: see the module docs).
+    unanswered: Option<Sent>,
+    /// The last request given up, until a reply accounts for it.
+    given_up: Option<Sent>,
     current: Option<Current>,
-    /// Last time the FIFO was empty (the session was in step with the device).
-    in_step_ns: u64,
     assembler: CanAssembler,
     partial: bool,
     partial_frames: u64,
     transmit: VecDeque<CanFrame>,
     events: VecDeque<CanEvent>,
     stats: CanSessionStats,
+    /// The last sample's `requested_ns` and the counters then (for [`CanSessionStats::max_gap`]).
+    last_sample: Option<(u64, CanSessionStats)>,
 }
 
 impl NetftCanSession {
@@ -148,21 +179,22 @@ impl NetftCanSession {
     }
 
     /// [`Self::new`] with the horizon `horizon_ns` (at least the timeout).
-    pub fn with_horizon(base: u32, timeout_ns: u64, horizon_ns: u64, now_ns: u64) -> Self {
+    pub fn with_horizon(base: u32, timeout_ns: u64, horizon_ns: u64, _now_ns: u64) -> Self {
         Self {
             base,
             timeout_ns,
             horizon_ns: horizon_ns.max(timeout_ns),
             next_request: 1,
-            outstanding: VecDeque::with_capacity(MAX_OUTSTANDING),
+            unanswered: None,
+            given_up: None,
             current: None,
-            in_step_ns: now_ns,
             assembler: CanAssembler::new(),
             partial: false,
             partial_frames: 0,
             transmit: VecDeque::with_capacity(MAX_TRANSMIT),
             events: VecDeque::with_capacity(MAX_EVENTS),
             stats: CanSessionStats::default(),
+            last_sample: None,
         }
     }
 
@@ -186,9 +218,9 @@ impl NetftCanSession {
         self.stats
     }
 
-    /// Data requests outstanding (sent, not answered, not expired), the current one included.
+    /// Data requests sent and not answered nor given up (0 or 1).
     pub fn outstanding(&self) -> usize {
-        self.outstanding.len()
+        usize::from(self.unanswered.is_some())
     }
 
     /// The number the next data request will get (= data requests made so far + 1).
@@ -196,36 +228,41 @@ impl NetftCanSession {
         self.next_request
     }
 
-    /// Whether a data request is waiting for its reply (or held back for a resync).
+    /// Whether a data request is waiting for its reply within its timeout, or held back.
     pub fn busy(&self) -> bool {
         self.current.is_some()
     }
 
-    /// Asks for `request` at `now_ns`. A data request (short or long data) becomes the current
-    /// one, replacing a current request still waiting (which then times out); its number is
-    /// returned. Bias and clear-latch are sent as they are and return `None`.
+    /// Asks for `request` at `now_ns`; returns the number of the data request that will answer
+    /// it. While a data request of the same kind is still waiting (within its timeout, or
+    /// held back) the call joins it; otherwise a new request becomes the current one (one of
+    /// another kind still waiting then times out), sent at once if no earlier one is
+    /// unanswered, else held back. Bias and clear-latch are sent as they are and return `None`.
     pub fn request(&mut self, now_ns: u64, request: CanRequest) -> Option<u64> {
         self.expire(now_ns);
         if !matches!(request, CanRequest::ShortData | CanRequest::LongData) {
             self.push_transmit(request);
             return None;
         }
-        if let Some(c) = self.current.take() {
+        if let Some(c) = self.current {
+            if c.kind == request {
+                return Some(c.request);
+            }
+            self.current = None;
             self.time_out(c.request);
         }
         let number = self.next_request;
         self.next_request += 1;
-        let held = !self.outstanding.is_empty()
-            && now_ns.saturating_sub(self.in_step_ns) >= self.horizon_ns;
         self.current = Some(Current {
             request: number,
             kind: request,
+            asked_ns: now_ns,
             deadline_ns: None,
         });
-        if held {
-            self.stats.resyncs += 1;
-        } else {
+        if self.unanswered.is_none() {
             self.send_current(now_ns);
+        } else {
+            self.stats.held += 1;
         }
         Some(number)
     }
@@ -241,28 +278,29 @@ impl NetftCanSession {
     }
 
     /// When the session must be woken ([`Self::handle_timeout`]): the current request's
-    /// deadline, or, while a request is held back, when the oldest outstanding one expires.
+    /// deadline, or, while it is held back, when the unanswered one is given up (at once once
+    /// that one is answered: a held request goes out from here, not from the reply's frame, so
+    /// that replies already received are accounted for first).
     pub fn poll_timeout(&self) -> Option<u64> {
         let c = self.current?;
         match c.deadline_ns {
             Some(d) => Some(d),
             None => Some(
-                self.outstanding
-                    .front()
+                self.unanswered
                     .map_or(0, |o| o.sent_ns.saturating_add(self.horizon_ns) + 1),
             ),
         }
     }
 
-    /// Wakes the session at `now_ns`: expires old requests, sends a held-back request once the
-    /// FIFO is empty, times out the current request past its deadline.
+    /// Wakes the session at `now_ns`: gives up a request past the horizon, sends a held-back
+    /// request once none is unanswered, times out the current request past its deadline.
     pub fn handle_timeout(&mut self, now_ns: u64) {
         self.expire(now_ns);
         let Some(c) = self.current else {
             return;
         };
         match c.deadline_ns {
-            None if self.outstanding.is_empty() => self.send_current(now_ns),
+            None if self.unanswered.is_none() => self.send_current(now_ns),
             None => {}
             Some(d) if now_ns >= d => {
                 self.current = None;
@@ -328,16 +366,12 @@ impl NetftCanSession {
         let Some(c) = self.current.as_mut() else {
             return;
         };
+        if c.deadline_ns.is_none() {
+            self.stats.held_ns += now_ns.saturating_sub(c.asked_ns);
+        }
         c.deadline_ns = Some(now_ns.saturating_add(self.timeout_ns));
         let (request, kind) = (c.request, c.kind);
-        if self.outstanding.len() >= MAX_OUTSTANDING {
-            self.outstanding.pop_front();
-            self.stats.expired += 1;
-        }
-        if self.outstanding.is_empty() {
-            self.in_step_ns = now_ns;
-        }
-        self.outstanding.push_back(Outstanding {
+        self.unanswered = Some(Sent {
             request,
             sent_ns: now_ns,
         });
@@ -351,74 +385,84 @@ impl NetftCanSession {
         }
     }
 
-    /// Drops outstanding requests older than the horizon (the current one's reply is then
-    /// lost too; its own deadline reports it).
+    /// Gives up the unanswered request once it is older than the horizon (the current one's
+    /// deadline reports it first).
     fn expire(&mut self, now_ns: u64) {
-        while let Some(o) = self.outstanding.front() {
-            if now_ns.saturating_sub(o.sent_ns) <= self.horizon_ns {
-                break;
-            }
-            self.outstanding.pop_front();
+        if let Some(o) = self.unanswered
+            && now_ns.saturating_sub(o.sent_ns) > self.horizon_ns
+        {
+            self.unanswered = None;
+            self.given_up = Some(o);
             self.stats.expired += 1;
-            if self.outstanding.is_empty() {
-                self.in_step_ns = now_ns;
-            }
         }
     }
 
-    /// Pops the oldest outstanding request as answered at `now_ns`.
-    fn pop_oldest(&mut self, now_ns: u64) -> Option<Outstanding> {
+    /// The request a complete (or abandoned) reply at `now_ns` accounts for, and the send time
+    /// its data is no older than: the unanswered request, or the given-up one when none is.
+    fn account(&mut self, now_ns: u64) -> Option<(Sent, u64)> {
         self.expire(now_ns);
-        let o = self.outstanding.pop_front()?;
-        if self.outstanding.is_empty() {
-            self.in_step_ns = now_ns;
-        }
-        Some(o)
+        let given_up = self.given_up.take();
+        let answered = self.unanswered.take().or(given_up)?;
+        let requested_ns = given_up.map_or(answered.sent_ns, |g| g.sent_ns.min(answered.sent_ns));
+        Some((answered, requested_ns))
     }
 
     fn abandoned(&mut self, now_ns: u64) {
         self.stats.incomplete += 1;
         self.partial_frames = 0;
-        if let Some(o) = self.pop_oldest(now_ns) {
-            self.check_held(now_ns, o);
-        }
+        let _ = self.account(now_ns);
     }
 
     fn complete(&mut self, now_ns: u64, sample: CanSample) {
         let frames = std::mem::take(&mut self.partial_frames);
-        let Some(answered) = self.pop_oldest(now_ns) else {
+        let Some((answered, requested_ns)) = self.account(now_ns) else {
             self.stats.unsolicited += 1;
-            self.stats.stale += frames;
             return;
         };
-        match self.current {
-            Some(c) if c.request == answered.request && c.deadline_ns.is_some() => {
-                self.current = None;
-                self.stats.samples += 1;
-                if self.events.len() < MAX_EVENTS {
-                    self.events.push_back(CanEvent::Sample {
-                        request: c.request,
-                        mono_ns: now_ns,
-                        sample,
-                    });
-                }
-            }
-            _ => {
-                self.stats.stale_replies += 1;
-                self.stats.stale += frames;
-                self.check_held(now_ns, answered);
-            }
+        self.stats.max_answer_ns = self
+            .stats
+            .max_answer_ns
+            .max(now_ns.saturating_sub(answered.sent_ns));
+        let on_time = self
+            .current
+            .is_some_and(|c| c.request == answered.request && c.deadline_ns.is_some());
+        if on_time {
+            self.current = None;
+        } else {
+            self.stats.late_replies += 1;
+            self.stats.late += frames;
+        }
+        self.stats.samples += 1;
+        self.note_gap(now_ns, requested_ns);
+        if self.events.len() < MAX_EVENTS {
+            self.events.push_back(CanEvent::Sample {
+                request: answered.request,
+                requested_ns,
+                mono_ns: now_ns,
+                late: !on_time,
+                sample,
+            });
         }
     }
 
-    /// A held-back request goes out once the FIFO is empty.
-    fn check_held(&mut self, now_ns: u64, _answered: Outstanding) {
-        if self
-            .current
-            .is_some_and(|c| c.deadline_ns.is_none() && self.outstanding.is_empty())
-        {
-            self.send_current(now_ns);
+    /// Updates [`CanSessionStats::max_gap`] for a sample arriving at `now_ns`.
+    fn note_gap(&mut self, now_ns: u64, requested_ns: u64) {
+        if let Some((last, then)) = self.last_sample {
+            let ns = now_ns.saturating_sub(last);
+            if ns > self.stats.max_gap.ns {
+                let s = &self.stats;
+                self.stats.max_gap = CanGap {
+                    ns,
+                    end_ns: now_ns,
+                    timeouts: s.timeouts - then.timeouts,
+                    late_replies: s.late_replies - then.late_replies,
+                    expired: s.expired - then.expired,
+                    held: s.held - then.held,
+                    held_ns: s.held_ns - then.held_ns,
+                };
+            }
         }
+        self.last_sample = Some((requested_ns, self.stats));
     }
 }
 
@@ -440,80 +484,122 @@ mod tests {
         .map(|m| m.encode(BASE).unwrap())
     }
 
+    fn sent(s: &mut NetftCanSession) -> usize {
+        std::iter::from_fn(|| s.poll_transmit()).count()
+    }
+
     fn feed(s: &mut NetftCanSession, now: u64, n: i16) {
         for f in reply(n) {
             s.handle_frame(now, &f);
         }
     }
 
-    fn fx(e: CanEvent) -> (u64, i16) {
+    /// (request, requested_ns, late, Fx) of a sample event.
+    fn sample(e: Option<CanEvent>) -> (u64, u64, bool, i16) {
         match e {
-            CanEvent::Sample {
+            Some(CanEvent::Sample {
                 request,
+                requested_ns,
+                late,
                 sample: CanSample::Short(d),
                 ..
-            } => (request, d.counts[0]),
+            }) => (request, requested_ns, late, d.counts[0]),
             other => panic!("{other:?}"),
         }
     }
 
     #[test]
-    fn a_reply_after_its_timeout_is_stale_and_the_next_one_fresh() {
+    fn a_reply_after_its_timeout_is_its_requests_late_sample() {
         let mut s = NetftCanSession::new(BASE, 5 * MS, 0);
         assert_eq!(s.request(0, CanRequest::ShortData), Some(1));
         assert_eq!(s.poll_transmit().unwrap().data(), [0x02]);
         assert_eq!(s.poll_timeout(), Some(5 * MS));
         s.handle_timeout(5 * MS);
         assert_eq!(s.poll_event(), Some(CanEvent::Timeout { request: 1 }));
+        // Request 1 is still unanswered: 2 is held back, nothing goes on the bus.
         assert_eq!(s.request(6 * MS, CanRequest::ShortData), Some(2));
+        assert_eq!(s.poll_transmit(), None);
+        assert_eq!(s.poll_timeout(), Some(20 * MS + 1));
         feed(&mut s, 7 * MS, 1);
-        assert_eq!(s.poll_event(), None);
-        feed(&mut s, 7 * MS, 2);
-        assert_eq!(fx(s.poll_event().unwrap()), (2, 2));
+        assert_eq!(sample(s.poll_event()), (1, 0, true, 1));
+        // Then 2 goes out (at the next wake-up, due at once) and its reply is on time.
+        assert_eq!(s.poll_transmit(), None);
+        assert_eq!(s.poll_timeout(), Some(0));
+        s.handle_timeout(7 * MS);
+        assert_eq!(s.poll_transmit().unwrap().data(), [0x02]);
+        assert_eq!(s.request(7 * MS, CanRequest::ShortData), Some(2), "joins");
+        feed(&mut s, 7 * MS + 300_000, 2);
+        assert_eq!(sample(s.poll_event()), (2, 7 * MS, false, 2));
         let st = s.stats();
         assert_eq!(
-            (st.timeouts, st.stale, st.stale_replies, st.samples),
-            (1, 2, 1, 1)
+            (st.timeouts, st.late, st.late_replies, st.held, st.samples),
+            (1, 2, 1, 1, 2)
         );
+        assert_eq!((st.held_ns, st.max_answer_ns), (MS, 7 * MS));
+        // From request 1 (the first sample's data) to the second sample's arrival.
+        assert_eq!(st.max_gap.ns, 7 * MS + 300_000);
         assert_eq!(s.outstanding(), 0);
     }
 
     #[test]
-    fn a_request_older_than_the_horizon_no_longer_takes_a_reply() {
+    fn a_request_older_than_the_horizon_is_given_up_and_the_next_reply_stamped_at_it() {
         let mut s = NetftCanSession::with_horizon(BASE, 5 * MS, 10 * MS, 0);
         s.request(0, CanRequest::ShortData);
         s.handle_timeout(5 * MS);
-        s.request(11 * MS, CanRequest::ShortData);
-        feed(&mut s, 11 * MS + 300_000, 2);
         assert_eq!(s.poll_event(), Some(CanEvent::Timeout { request: 1 }));
-        assert_eq!(fx(s.poll_event().unwrap()), (2, 2));
+        s.request(11 * MS, CanRequest::ShortData);
         assert_eq!(s.stats().expired, 1);
+        assert_eq!(sent(&mut s), 2, "1, then 2 at once");
+        // The reply may be 1's (later than the horizon) or 2's: stamped at 1's send.
+        feed(&mut s, 11 * MS + 300_000, 2);
+        assert_eq!(sample(s.poll_event()), (2, 0, false, 2));
+        s.request(12 * MS, CanRequest::ShortData);
+        feed(&mut s, 12 * MS + 300_000, 3);
+        assert_eq!(sample(s.poll_event()), (3, 12 * MS, false, 3));
     }
 
     #[test]
-    fn an_aborted_reply_keeps_the_fifo_aligned() {
+    fn a_late_reply_after_the_give_up_is_still_the_given_up_requests() {
+        let mut s = NetftCanSession::with_horizon(BASE, 5 * MS, 10 * MS, 0);
+        s.request(0, CanRequest::ShortData);
+        s.handle_timeout(5 * MS);
+        s.handle_timeout(11 * MS);
+        assert_eq!(s.outstanding(), 0);
+        feed(&mut s, 12 * MS, 1);
+        let _ = s.poll_event();
+        assert_eq!(sample(s.poll_event()), (1, 0, true, 1));
+        // Nothing is owed any more: a further reply is unsolicited.
+        feed(&mut s, 13 * MS, 9);
+        assert_eq!(s.poll_event(), None);
+        assert_eq!((s.stats().expired, s.stats().unsolicited), (1, 1));
+    }
+
+    #[test]
+    fn a_reply_without_its_first_frame_accounts_for_its_request() {
         let mut s = NetftCanSession::new(BASE, 5 * MS, 0);
         s.request(0, CanRequest::ShortData);
-        s.handle_frame(MS, &reply(1)[0]);
-        s.handle_timeout(5 * MS);
-        s.request(5 * MS, CanRequest::ShortData);
-        feed(&mut s, 6 * MS, 2);
-        let _ = s.poll_event();
-        assert_eq!(fx(s.poll_event().unwrap()), (2, 2));
+        s.handle_frame(MS, &reply(1)[1]);
         assert_eq!(s.stats().incomplete, 1);
+        s.handle_timeout(5 * MS);
+        assert_eq!(s.poll_event(), Some(CanEvent::Timeout { request: 1 }));
+        s.request(6 * MS, CanRequest::ShortData);
+        assert_eq!(sent(&mut s), 2, "1, then 2 at once");
+        feed(&mut s, 6 * MS + 300_000, 2);
+        assert_eq!(sample(s.poll_event()), (2, 6 * MS, false, 2));
     }
 
     #[test]
-    fn a_lost_request_costs_at_most_two_horizons() {
-        // Request 1 is never answered; every later one is answered at once. The reply to 2 is
-        // taken for 1's, and so on, until the FIFO has not been empty for a horizon: then a
-        // request waits for the FIFO to empty and the session is in step again.
+    fn a_lost_request_costs_one_horizon() {
+        // Request 1 is never answered; every later one is answered at once. 2 is held back
+        // until 1 is given up, then answered: its sample is stamped at 1's send time (the
+        // reply could have been 1's), 3's at its own.
         let timeout = 5 * MS;
-        let mut s = NetftCanSession::with_horizon(BASE, timeout, 20 * MS, 0);
+        let horizon = 20 * MS;
+        let mut s = NetftCanSession::with_horizon(BASE, timeout, horizon, 0);
         let mut t = 0;
-        let mut fresh_at = None;
         let mut frames_seen = 0i16;
-        for _ in 0..40 {
+        let mut samples = Vec::new();
+        while samples.len() < 3 {
             s.request(t, CanRequest::ShortData).unwrap();
             loop {
                 while s.poll_transmit().is_some() {
@@ -522,11 +608,14 @@ mod tests {
                         feed(&mut s, t + 300_000, frames_seen);
                     }
                 }
-                if let Some(e) = s.poll_event() {
-                    if let CanEvent::Sample { request, .. } = e {
-                        assert_eq!(fx(e), (request, request as i16));
-                        fresh_at.get_or_insert(t);
+                let mut done = false;
+                while let Some(e) = s.poll_event() {
+                    done = true;
+                    if matches!(e, CanEvent::Sample { .. }) {
+                        samples.push((t, sample(Some(e))));
                     }
+                }
+                if done {
                     break;
                 }
                 t = s.poll_timeout().unwrap().max(t);
@@ -534,8 +623,12 @@ mod tests {
             }
             t += MS;
         }
-        let fresh_at = fresh_at.expect("in step again");
-        assert!(fresh_at <= 2 * 20 * MS + timeout, "{fresh_at}");
-        assert!(s.stats().resyncs >= 1);
+        assert_eq!(samples[0], (horizon + 1, (2, 0, false, 2)));
+        assert_eq!(samples[1].1, (3, horizon + 1 + MS, false, 3));
+        let st = s.stats();
+        assert_eq!((st.timeouts, st.expired, st.held), (1, 1, 1));
+        // The age counted from the requests peaks just before 3's sample: from 1's send (2's
+        // stamp) over the horizon, the next poll and 3's answer.
+        assert_eq!(st.max_gap.ns, horizon + 1 + MS + 300_000);
     }
 }
