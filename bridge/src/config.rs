@@ -656,82 +656,73 @@ fn positive(field: &str, v: f64) -> Result<(), Invalid> {
 
 /// Checks what serde cannot: ranges, consistency, what `bridge run` supports.
 pub fn validate(c: &Config) -> Result<(), Invalid> {
-    match &c.robot {
-        RobotConfig::Sawyer(s) => {
-            match s.transport {
-                SawyerTransport::Udp if s.address.is_none() => {
-                    return Err(bad(
-                        "robot.sawyer.address",
-                        "transport = \"udp\" needs the relay's address, e.g. \"192.168.1.10:45000\"".into(),
-                    ));
-                }
-                SawyerTransport::Ros1 => {
-                    let uri = s.master_uri.as_deref().unwrap_or_default();
-                    if !uri.starts_with("http://") {
-                        return Err(bad(
-                            "robot.sawyer.master_uri",
-                            format!(
-                                "transport = \"ros1\" needs the robot's ROS_MASTER_URI, e.g. \"http://192.168.1.10:11311/\", got {uri:?}"
-                            ),
-                        ));
-                    }
-                    if s.ros_ip.as_deref().is_none_or(str::is_empty) {
-                        return Err(bad(
-                            "robot.sawyer.ros_ip",
-                            "transport = \"ros1\" needs the address the robot reaches this PC at (ROS_IP)".into(),
-                        ));
-                    }
-                    if s.joint_state_rate_hz > u32::from(u16::MAX) {
-                        return Err(bad(
-                            "robot.sawyer.joint_state_rate_hz",
-                            "must fit a UInt16".into(),
-                        ));
-                    }
-                }
-                SawyerTransport::Udp => {}
-            }
-            if !(1..=800).contains(&s.joint_state_rate_hz) {
+    match c.experiment()? {
+        Experiment::Transport(t) => validate_transport(c, t),
+        Experiment::Handover(h) => {
+            validate_franka(c, h)?;
+            validate_common(c)
+        }
+    }
+}
+
+/// Checks of `[robot.sawyer]`, `[sensors.netft]` and `[controller.transport]`.
+fn validate_transport(c: &Config, t: TransportSetup<'_>) -> Result<(), Invalid> {
+    let (s, n, p) = (t.sawyer, t.netft, t.params);
+    match s.transport {
+        SawyerTransport::Udp if s.address.is_none() => {
+            return Err(bad(
+                "robot.sawyer.address",
+                "transport = \"udp\" needs the relay's address, e.g. \"192.168.1.10:45000\"".into(),
+            ));
+        }
+        SawyerTransport::Ros1 => {
+            let uri = s.master_uri.as_deref().unwrap_or_default();
+            if !uri.starts_with("http://") {
                 return Err(bad(
-                    "robot.sawyer.joint_state_rate_hz",
-                    format!("must be 1..=800 Hz, got {}", s.joint_state_rate_hz),
-                ));
-            }
-            if !(s.command_timeout_s > 0.0 && s.command_timeout_s <= 1.0) {
-                return Err(bad(
-                    "robot.sawyer.command_timeout_s",
-                    format!("must be in (0, 1] s, got {}", s.command_timeout_s),
-                ));
-            }
-            let period_s = c.realtime.period_ms / 1000.0;
-            if s.command_timeout_s <= period_s {
-                return Err(bad(
-                    "robot.sawyer.command_timeout_s",
+                    "robot.sawyer.master_uri",
                     format!(
-                        "must exceed the loop period ({period_s} s), or the robot holds between commands"
+                        "transport = \"ros1\" needs the robot's ROS_MASTER_URI, e.g. \"http://192.168.1.10:11311/\", got {uri:?}"
                     ),
                 ));
             }
+            if s.ros_ip.as_deref().is_none_or(str::is_empty) {
+                return Err(bad(
+                    "robot.sawyer.ros_ip",
+                    "transport = \"ros1\" needs the address the robot reaches this PC at (ROS_IP)"
+                        .into(),
+                ));
+            }
+            if s.joint_state_rate_hz > u32::from(u16::MAX) {
+                return Err(bad(
+                    "robot.sawyer.joint_state_rate_hz",
+                    "must fit a UInt16".into(),
+                ));
+            }
         }
-        RobotConfig::Franka(f) => {
-            validate_franka(c, f)?;
-            return validate_common(c);
-        }
+        SawyerTransport::Udp => {}
     }
-    let ControllerConfig::Transport(p) = &c.controller else {
+    if !(1..=800).contains(&s.joint_state_rate_hz) {
         return Err(bad(
-            "controller.handover",
-            "the handover controller is not supported on [robot.sawyer]; use [robot.franka]".into(),
-        ));
-    };
-    if c.sensors.netft.is_none() {
-        return Err(bad(
-            "sensors.netft",
-            "the transport controller needs the wrist force/torque sensor".into(),
+            "robot.sawyer.joint_state_rate_hz",
+            format!("must be 1..=800 Hz, got {}", s.joint_state_rate_hz),
         ));
     }
-    if let Some(n) = &c.sensors.netft {
-        validate_netft(n)?;
+    if !(s.command_timeout_s > 0.0 && s.command_timeout_s <= 1.0) {
+        return Err(bad(
+            "robot.sawyer.command_timeout_s",
+            format!("must be in (0, 1] s, got {}", s.command_timeout_s),
+        ));
     }
+    let period_s = c.realtime.period_ms / 1000.0;
+    if s.command_timeout_s <= period_s {
+        return Err(bad(
+            "robot.sawyer.command_timeout_s",
+            format!(
+                "must exceed the loop period ({period_s} s), or the robot holds between commands"
+            ),
+        ));
+    }
+    validate_netft(n)?;
     positive("controller.transport.ts", p.ts)?;
     for (name, v) in [
         ("f_l0", p.f_l0),
@@ -883,7 +874,8 @@ fn finite_positive_joints(field: &str, v: &[f64; 7]) -> Result<(), Invalid> {
 }
 
 /// Checks of `[robot.franka]`, `[sensors.mtw]`, `[controller.handover]` and `[safety.franka]`.
-fn validate_franka(c: &Config, f: &FrankaConfig) -> Result<(), Invalid> {
+fn validate_franka(c: &Config, setup: HandoverSetup<'_>) -> Result<(), Invalid> {
+    let (f, m, h) = (setup.franka, setup.mtw, setup.params);
     if f.address.trim().is_empty() {
         return Err(bad("robot.franka.address", "must not be empty".into()));
     }
@@ -902,20 +894,6 @@ fn validate_franka(c: &Config, f: &FrankaConfig) -> Result<(), Invalid> {
             format!("must be 2..=1000 ms, got {}", f.udp_timeout_ms),
         ));
     }
-    let ControllerConfig::Handover(h) = &c.controller else {
-        return Err(bad(
-            "robot.franka",
-            "the transport controller is not supported on the Franka; use [controller.handover] \
-             with [sensors.mtw]"
-                .into(),
-        ));
-    };
-    let Some(m) = &c.sensors.mtw else {
-        return Err(bad(
-            "sensors.mtw",
-            "the handover controller needs the operator's MTw (Awinda station)".into(),
-        ));
-    };
     if m.port.trim().is_empty() {
         return Err(bad("sensors.mtw.port", "must not be empty".into()));
     }
@@ -1105,6 +1083,77 @@ fn validate_common(c: &Config) -> Result<(), Invalid> {
     Ok(())
 }
 
+/// The experiment of a validated configuration: one of the two robot, sensor and controller
+/// combinations `bridge` runs. A Sawyer with the handover controller cannot be expressed.
+#[derive(Debug, Clone, Copy)]
+pub enum Experiment<'a> {
+    /// Paper B's cooperative transport: a Sawyer, the wrist Net F/T, the transport controller.
+    Transport(TransportSetup<'a>),
+    /// Paper A's handover: a Franka Panda, the MTw station, the handover controller.
+    Handover(HandoverSetup<'a>),
+}
+
+/// What the transport experiment runs on.
+#[derive(Debug, Clone, Copy)]
+pub struct TransportSetup<'a> {
+    /// `[robot.sawyer]`.
+    pub sawyer: &'a SawyerConfig,
+    /// `[sensors.netft]`.
+    pub netft: &'a NetFtConfig,
+    /// `[controller.transport]`.
+    pub params: &'a TransportParams,
+}
+
+/// What the handover experiment runs on.
+#[derive(Debug, Clone, Copy)]
+pub struct HandoverSetup<'a> {
+    /// `[robot.franka]`.
+    pub franka: &'a FrankaConfig,
+    /// `[sensors.mtw]`.
+    pub mtw: &'a MtwConfig,
+    /// `[controller.handover]`.
+    pub params: &'a HandoverParams,
+}
+
+impl Config {
+    /// The transport experiment's setup, or why this configuration is not one.
+    pub fn transport_setup(&self) -> Result<TransportSetup<'_>, String> {
+        match self.experiment() {
+            Ok(Experiment::Transport(t)) => Ok(t),
+            Ok(Experiment::Handover(_)) => Err(
+                "the configuration describes paper A's handover ([robot.franka]), not the transport"
+                    .into(),
+            ),
+            Err((field, reason)) => Err(format!("{field}: {reason}")),
+        }
+    }
+
+    /// The handover experiment's setup, or why this configuration is not one.
+    pub fn handover_setup(&self) -> Result<HandoverSetup<'_>, String> {
+        match self.experiment() {
+            Ok(Experiment::Handover(h)) => Ok(h),
+            Ok(Experiment::Transport(_)) => Err(
+                "the configuration describes paper B's transport ([robot.sawyer]), not the handover"
+                    .into(),
+            ),
+            Err((field, reason)) => Err(format!("{field}: {reason}")),
+        }
+    }
+}
+
+impl LoadedConfig {
+    /// The typed experiment (see [`Config::experiment`]), its error naming this file.
+    pub fn experiment(&self) -> Result<Experiment<'_>, ConfigError> {
+        self.config
+            .experiment()
+            .map_err(|(field, reason)| ConfigError {
+                file: self.path.clone(),
+                field,
+                reason,
+            })
+    }
+}
+
 impl Config {
     /// The Sawyer settings (validation guarantees the robot is a Sawyer).
     pub fn sawyer(&self) -> Option<&SawyerConfig> {
@@ -1114,12 +1163,55 @@ impl Config {
         }
     }
 
-    /// The transport parameters (paper B defaults when the controller is not the transport).
-    pub fn transport(&self) -> &TransportParams {
-        static DEFAULT: std::sync::OnceLock<TransportParams> = std::sync::OnceLock::new();
+    /// The transport parameters, if the controller is the transport.
+    pub fn transport(&self) -> Option<&TransportParams> {
         match &self.controller {
-            ControllerConfig::Transport(p) => p,
-            ControllerConfig::Handover(_) => DEFAULT.get_or_init(TransportParams::default),
+            ControllerConfig::Transport(p) => Some(p),
+            ControllerConfig::Handover(_) => None,
+        }
+    }
+
+    /// The experiment this configuration describes, or the field that makes its combination of
+    /// robot, sensors and controller one that `bridge` does not run.
+    pub fn experiment(&self) -> Result<Experiment<'_>, (String, String)> {
+        match (&self.robot, &self.controller) {
+            (RobotConfig::Sawyer(sawyer), ControllerConfig::Transport(params)) => {
+                let Some(netft) = &self.sensors.netft else {
+                    return Err(bad(
+                        "sensors.netft",
+                        "the transport controller needs the wrist force/torque sensor".into(),
+                    ));
+                };
+                Ok(Experiment::Transport(TransportSetup {
+                    sawyer,
+                    netft,
+                    params,
+                }))
+            }
+            (RobotConfig::Franka(franka), ControllerConfig::Handover(params)) => {
+                let Some(mtw) = &self.sensors.mtw else {
+                    return Err(bad(
+                        "sensors.mtw",
+                        "the handover controller needs the operator's MTw (Awinda station)".into(),
+                    ));
+                };
+                Ok(Experiment::Handover(HandoverSetup {
+                    franka,
+                    mtw,
+                    params,
+                }))
+            }
+            (RobotConfig::Sawyer(_), ControllerConfig::Handover(_)) => Err(bad(
+                "controller.handover",
+                "the handover controller is not supported on [robot.sawyer]; use [robot.franka]"
+                    .into(),
+            )),
+            (RobotConfig::Franka(_), ControllerConfig::Transport(_)) => Err(bad(
+                "robot.franka",
+                "the transport controller is not supported on the Franka; use \
+                 [controller.handover] with [sensors.mtw]"
+                    .into(),
+            )),
         }
     }
 

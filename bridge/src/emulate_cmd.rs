@@ -3,9 +3,9 @@
 //! Sawyer behind the project's UDP interface (`crate::emulate_sensors`).
 //! `bridge emulate all --config FILE`: every emulator a `bridge run` configuration talks to, in
 //! one process, on the emulated world (for transport: the Sawyer and the Net F/T on
-//! `hil_tests::plug::TransportWorld`, see [`crate::demo::start_transport_emulators`]; for the
+//! `hil_tests::plug::TransportWorld`, see [`crate::experiment::transport::demo::start_transport_emulators`]; for the
 //! handover: the Franka with its Hand and the Awinda station with the hand MTw on
-//! `hil_tests::plug::HandoverWorld`, see [`crate::demo_handover::start_handover_emulators`]).
+//! `hil_tests::plug::HandoverWorld`, see [`crate::experiment::handover::demo::start_handover_emulators`]).
 
 use std::net::IpAddr;
 
@@ -57,17 +57,18 @@ pub struct AllArgs {
 pub fn run_all(args: &AllArgs) -> anyhow::Result<()> {
     use anyhow::Context as _;
     let loaded = crate::config::load(&args.config)?;
-    if let Some(params) = loaded.config.handover() {
-        return run_all_handover(args, &loaded, params);
-    }
-    let world = crate::demo::transport_world_config(
-        loaded.config.transport(),
+    let params = match loaded.experiment()? {
+        crate::config::Experiment::Handover(h) => return run_all_handover(args, &loaded, h.params),
+        crate::config::Experiment::Transport(t) => t.params,
+    };
+    let world = crate::experiment::transport::demo::transport_world_config(
+        params,
         args.path_seconds,
         args.seed,
     )?;
     let rt = tokio::runtime::Runtime::new()?;
     rt.block_on(async {
-        let emu = crate::demo::start_transport_emulators(&loaded.config, world, false).await?;
+        let emu = crate::experiment::transport::demo::start_transport_emulators(&loaded.config, world, false).await?;
         let mut netft = Vec::new();
         if let Some(n) = &emu.netft {
             netft.push(format!(
@@ -144,11 +145,11 @@ fn run_all_handover(
     loaded: &crate::config::LoadedConfig,
     params: &controllers::handover::HandoverParams,
 ) -> anyhow::Result<()> {
-    let world = crate::demo_handover::handover_world_config(params, 4, args.seed)?;
+    let world = crate::experiment::handover::demo::handover_world_config(params, 4, args.seed)?;
     let rt = tokio::runtime::Runtime::new()?;
     let emu = {
         let _guard = rt.enter();
-        crate::demo_handover::start_handover_emulators(
+        crate::experiment::handover::demo::start_handover_emulators(
             &loaded.config,
             world,
             FaultConfig::default(),

@@ -133,8 +133,8 @@ enum DemoScenario {
         json: bool,
         /// `wall` (emulators and `bridge run` over loopback sockets) or `virtual` (the
         /// lock-step harness: deterministic, faster than real time).
-        #[arg(long, value_enum, default_value_t = bridge::vt::ClockChoice::Wall)]
-        clock: bridge::vt::ClockChoice,
+        #[arg(long, value_enum, default_value_t = bridge::experiment::lockstep::ClockChoice::Wall)]
+        clock: bridge::experiment::lockstep::ClockChoice,
     },
     /// Cooperative transport on the emulated Sawyer (paper B §8.3).
     Transport {
@@ -170,8 +170,8 @@ enum DemoScenario {
         /// The clock: `wall` (the emulators and `bridge run` over loopback sockets, in real
         /// time) or `virtual` (the lock-step harness: same codecs and cores, deterministic for
         /// a seed, faster than real time; never rerun).
-        #[arg(long, value_enum, default_value_t = bridge::vt::ClockChoice::Wall)]
-        clock: bridge::vt::ClockChoice,
+        #[arg(long, value_enum, default_value_t = bridge::experiment::lockstep::ClockChoice::Wall)]
+        clock: bridge::experiment::lockstep::ClockChoice,
         /// Print the report as JSON after the table.
         #[arg(long)]
         json: bool,
@@ -273,13 +273,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             seconds,
             capture,
         } => {
-            let opts = bridge::run::RunOptions {
+            let opts = bridge::experiment::RunOptions {
                 seconds,
                 capture_path: capture,
                 command_line: std::env::args().collect::<Vec<_>>().join(" "),
-                ..bridge::run::RunOptions::default()
+                ..bridge::experiment::RunOptions::default()
             };
-            let report = bridge::run::run_file(&config, opts)?;
+            let report = bridge::experiment::run_file(&config, opts)?;
             println!("{}", report.summary_text());
             Ok(ExitCode::from(report.exit_code()))
         }
@@ -295,8 +295,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     clock,
                 },
         } => {
-            let report =
-                bridge::demo_handover::handover(&bridge::demo_handover::HandoverDemoOptions {
+            let report = bridge::experiment::handover::demo::handover(
+                &bridge::experiment::handover::demo::HandoverDemoOptions {
                     config,
                     seconds,
                     out,
@@ -304,8 +304,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     state_budget_cycles,
                     plot: Some(plot_into_figures),
                     clock,
-                    ..bridge::demo_handover::HandoverDemoOptions::default()
-                })?;
+                    ..bridge::experiment::handover::demo::HandoverDemoOptions::default()
+                },
+            )?;
             print_demo(
                 &report.run_summary,
                 &report.table(),
@@ -332,15 +333,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     json,
                 },
         } => {
-            let virtual_time = (clock == bridge::vt::ClockChoice::Virtual).then(|| {
-                bridge::vt::transport::VirtualTransportOptions {
-                    seed,
-                    ..Default::default()
-                }
-            });
+            let virtual_time =
+                (clock == bridge::experiment::lockstep::ClockChoice::Virtual).then(|| {
+                    bridge::experiment::transport::lockstep::VirtualTransportOptions {
+                        seed,
+                        ..Default::default()
+                    }
+                });
             // A virtual run is deterministic: running it again gives the same result.
             let attempts = if virtual_time.is_some() { 1 } else { attempts };
-            let options = bridge::demo::DemoOptions {
+            let options = bridge::experiment::transport::demo::DemoOptions {
                 experiment,
                 config,
                 seconds,
@@ -350,11 +352,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 stale_budget_ms: input_budget_ms,
                 plot: Some(plot_into_figures),
                 virtual_time,
-                ..bridge::demo::DemoOptions::default()
+                ..bridge::experiment::transport::demo::DemoOptions::default()
             };
             let mut attempt = 1;
             let report = loop {
-                let report = bridge::demo::transport(&options)?;
+                let report = bridge::experiment::transport::demo::transport(&options)?;
                 print_demo(
                     &report.run_summary,
                     &report.table(),
@@ -393,7 +395,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             })
         }
         Command::Replay { file, json } => {
-            let report = bridge::replay::replay_file(&file)?;
+            let report = bridge::experiment::replay::replay_file(&file)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {

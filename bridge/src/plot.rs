@@ -418,7 +418,7 @@ fn steps(pts: &[(f64, f64)], base: f64) -> Vec<(f64, f64)> {
 
 fn transport_params(cfg: Option<&str>) -> TransportParams {
     cfg.and_then(|t| crate::config::parse("capture", t).ok())
-        .map(|c| *c.transport())
+        .and_then(|c| c.transport().copied())
         .unwrap_or_default()
 }
 

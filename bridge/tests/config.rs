@@ -42,8 +42,8 @@ fn shipped_configs_load_with_paper_b_defaults() {
         assert!(matches!(c.robot, RobotConfig::Sawyer(_)));
         assert_eq!(c.period_ns(), 20_000_000);
         assert_eq!(c.safety.netft_max_age_ms, 50.0);
-        assert_eq!(c.transport().ts, 0.02);
-        assert_eq!(c.transport().f_l0, 2.0);
+        assert_eq!(c.transport().unwrap().ts, 0.02);
+        assert_eq!(c.transport().unwrap().f_l0, 2.0);
         assert!(loaded.text.contains("[robot.sawyer]"));
     }
 }
@@ -59,11 +59,11 @@ fn minimal_config_gets_defaults_and_parameters_are_overridable() {
         "{GOOD}f_l0 = 3.5\nk3v = 4.0\nq0 = [0.1, -1.0, 0.0, 2.0, 0.0, 0.5, 3.0]\n\n[capture]\nchannels = [\"timing\"]\n"
     );
     let c = config::parse("good.toml", &text).unwrap();
-    assert_eq!(c.transport().f_l0, 3.5);
-    assert_eq!(c.transport().k3v, 4.0);
-    assert_eq!(c.transport().q0[0], 0.1);
+    assert_eq!(c.transport().unwrap().f_l0, 3.5);
+    assert_eq!(c.transport().unwrap().k3v, 4.0);
+    assert_eq!(c.transport().unwrap().q0[0], 0.1);
     assert_eq!(
-        c.transport().u2_plus,
+        c.transport().unwrap().u2_plus,
         0.05,
         "the rest keeps paper B's values"
     );
@@ -253,14 +253,67 @@ fn bridge_run_names_a_can_interface_it_cannot_open() {
         config: config::parse("can.toml", &text).unwrap(),
         text,
     };
-    let opts = bridge::run::RunOptions {
+    let opts = bridge::experiment::RunOptions {
         handle_signals: false,
-        ..bridge::run::RunOptions::default()
+        ..bridge::experiment::RunOptions::default()
     };
-    let err = bridge::run::run(&loaded, opts).unwrap_err();
+    let err = bridge::experiment::run(&loaded, opts).unwrap_err();
     let chain = format!("{err:#}");
     assert!(
         chain.contains("opening hrc-none0 for the Net F/T"),
         "{chain}"
+    );
+}
+
+#[test]
+fn every_shipped_config_is_one_typed_experiment() {
+    use bridge::config::Experiment;
+    for (name, transport) in [
+        ("transport-sawyer-emulated.toml", true),
+        ("transport-sawyer-emulated-exp2.toml", true),
+        ("transport-sawyer.toml", true),
+        ("transport-sawyer-can.toml", true),
+        ("transport-sawyer-ros1.toml", true),
+        ("transport-sawyer-ros1-emulated.toml", true),
+        ("handover-panda.toml", false),
+        ("handover-panda-emulated.toml", false),
+    ] {
+        let loaded = config::load(&shipped(name)).unwrap_or_else(|e| panic!("{e}"));
+        match loaded.experiment().unwrap_or_else(|e| panic!("{e}")) {
+            Experiment::Transport(t) => {
+                assert!(transport, "{name} is typed as the transport");
+                assert_eq!(t.params.ts, 0.02, "{name}");
+            }
+            Experiment::Handover(h) => {
+                assert!(!transport, "{name} is typed as the handover");
+                assert!(!h.mtw.port.is_empty(), "{name}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_sawyer_with_the_handover_controller_cannot_be_run() {
+    // Refused at parse time, naming the controller.
+    let e = err(&GOOD.replace("[controller.transport]", "[controller.handover]"));
+    assert_eq!(e.field, "controller.handover");
+    assert!(e.reason.contains("not supported on [robot.sawyer]"), "{e}");
+    // A configuration assembled in code without validation is refused by the typed experiment,
+    // so `bridge run` never starts it.
+    let mut loaded = config::load(&shipped("transport-sawyer-emulated.toml")).unwrap();
+    loaded.config.controller =
+        config::ControllerConfig::Handover(controllers::handover::HandoverParams::default());
+    let e = loaded.experiment().unwrap_err();
+    assert_eq!(e.field, "controller.handover");
+    let opts = bridge::experiment::RunOptions {
+        handle_signals: false,
+        ..bridge::experiment::RunOptions::default()
+    };
+    let run = bridge::experiment::run(&loaded, opts);
+    assert!(
+        run.as_ref()
+            .is_err_and(|e| e.to_string().contains("controller.handover")),
+        "{:?}",
+        run.map(|r| r.cycles)
     );
 }

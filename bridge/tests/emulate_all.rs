@@ -17,7 +17,7 @@ use std::sync::Mutex;
 use std::time::Duration;
 
 use bridge::capture::pb;
-use bridge::run::{RunOptions, RunReport, run};
+use bridge::experiment::{RunOptions, RunReport, run};
 use bridge::safety::StopReason;
 use prost::Message as _;
 

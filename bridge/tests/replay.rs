@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use bridge::capture::{Capture, CaptureOptions, foxglove, pb};
-use bridge::replay::{replay_bytes, replay_file};
+use bridge::experiment::replay::{replay_bytes, replay_file};
 use bridge::safety::StopReason;
 use prost::Message as _;
 

@@ -24,7 +24,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use bridge::capture::{foxglove, pb};
-use bridge::run::{RunOptions, RunReport, run};
+use bridge::experiment::{RunOptions, RunReport, run};
 use bridge::safety::{Input, StopReason};
 use drivers::franka::faults::FaultConfig;
 use drivers::franka::gripper_server::GripperServerConfig;
@@ -147,7 +147,7 @@ fn inspect_and_replay(path: &std::path::Path, cycles: &[pb::HandoverCycle], even
         "{stdout}{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let replay = bridge::replay::replay_file(path).unwrap();
+    let replay = bridge::experiment::replay::replay_file(path).unwrap();
     let ran = cycles.iter().filter(|c| c.controller_ran).count() as u64;
     assert!(replay.all_match(), "{}", replay.summary_text());
     assert_eq!(replay.compared, ran);
@@ -198,7 +198,7 @@ fn check_taps(report: &RunReport) {
     // Foxglove: the measured end-effector pose and its transform every 10th cycle.
     let poses = report
         .cycles
-        .div_ceil(bridge::run::handover_record::POSE_EVERY_CYCLES);
+        .div_ceil(bridge::experiment::handover::record::POSE_EVERY_CYCLES);
     for topic in ["/panda/ee_pose", "/tf"] {
         let ch = inspect.channels.iter().find(|c| c.topic == topic);
         assert_eq!(ch.map(|c| c.messages), Some(poses), "{topic}");
@@ -788,10 +788,10 @@ fn shipped_handover_configs_load_and_bad_fields_are_named() {
 /// reference `q*` stays put even as the arm moves, and with fresh samples the reach resumes.
 #[test]
 fn stale_hand_orientation_holds_the_reference_and_fresh_samples_resume_the_reach() {
-    use bridge::rt::{latest_value, log_ring};
-    use bridge::run::handover_cycle::{
+    use bridge::experiment::handover::cycle::{
         GripperCommand, HandSample, HandoverIo, HandoverLoop, MtwOrientation,
     };
+    use bridge::rt::{latest_value, log_ring};
     use bridge::safety::{FrankaLimits, FrankaSupervisor};
     use controllers::handover::{GripperFeedback, HandoverController, HandoverParams};
     use protocol::fci::{ControllerMode, RobotState};

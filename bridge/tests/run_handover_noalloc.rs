@@ -9,10 +9,10 @@ use std::sync::atomic::AtomicBool;
 use assert_no_alloc::{AllocDisabler, assert_no_alloc, reset_violation_count, violation_count};
 
 use bridge::config::SafetyConfig;
-use bridge::rt::{latest_value, log_ring, monotonic_ns};
-use bridge::run::handover_cycle::{
+use bridge::experiment::handover::cycle::{
     GripperCommand, HandSample, HandoverIo, HandoverLoop, MtwOrientation,
 };
+use bridge::rt::{latest_value, log_ring, monotonic_ns};
 use bridge::safety::{FrankaLimits, FrankaSupervisor, StopReason};
 use controllers::handover::{GripperFeedback, HandoverController, HandoverParams};
 use protocol::fci::{ControllerMode, RobotMode, RobotState};

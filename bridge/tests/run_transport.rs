@@ -7,7 +7,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use bridge::capture::pb;
-use bridge::run::{RunOptions, run};
+use bridge::experiment::{RunOptions, run};
 use bridge::safety::{Input, StopReason};
 use drivers::netft::{NetFtEmulator, NetFtEmulatorConfig, SharedWrench};
 use drivers::sawyer::{SawyerEmulator, SawyerEmulatorConfig};

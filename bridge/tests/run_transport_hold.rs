@@ -6,8 +6,10 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use bridge::config::SafetyConfig;
+use bridge::experiment::transport::cycle::{
+    CycleIo, RobotSample, TransportLoop, VelocityCommand, WrenchSample,
+};
 use bridge::rt::{Wake, latest_value, log_ring, monotonic_ns};
-use bridge::run::cycle::{CycleIo, RobotSample, TransportLoop, VelocityCommand, WrenchSample};
 use bridge::safety::{RobotFlags, SafetyLimits, Supervisor};
 use controllers::transport::{TransportController, TransportParams};
 

@@ -8,8 +8,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use assert_no_alloc::{AllocDisabler, assert_no_alloc, reset_violation_count, violation_count};
 
 use bridge::config::SafetyConfig;
+use bridge::experiment::transport::cycle::{
+    CycleIo, RobotSample, TransportLoop, VelocityCommand, WrenchSample,
+};
 use bridge::rt::{Wake, latest_value, log_ring, monotonic_ns};
-use bridge::run::cycle::{CycleIo, RobotSample, TransportLoop, VelocityCommand, WrenchSample};
 use bridge::safety::{RobotFlags, SafetyLimits, Supervisor};
 use controllers::transport::{TransportController, TransportParams};
 

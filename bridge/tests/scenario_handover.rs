@@ -24,7 +24,9 @@ mod rerun;
 
 use out_dir::OutDir;
 
-use bridge::demo_handover::{HandoverDemoOptions, HandoverDemoReport, HandoverFault, handover};
+use bridge::experiment::handover::demo::{
+    HandoverDemoOptions, HandoverDemoReport, HandoverFault, handover,
+};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -170,8 +172,10 @@ fn a_30_ms_command_stall_is_a_robot_reflex_and_after_recovery_a_new_run_works() 
     use std::sync::atomic::Ordering;
 
     use bridge::config::RobotConfig;
-    use bridge::demo_handover::{HANDOVER_CONFIG, handover_world_config, start_handover_emulators};
-    use bridge::run::{RunOptions, run};
+    use bridge::experiment::handover::demo::{
+        HANDOVER_CONFIG, handover_world_config, start_handover_emulators,
+    };
+    use bridge::experiment::{RunOptions, run};
     use bridge::safety::StopReason;
     use drivers::franka::faults::FaultConfig;
 

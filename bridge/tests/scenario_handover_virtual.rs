@@ -11,12 +11,14 @@ mod out_dir;
 
 use out_dir::OutDir;
 
-use bridge::demo_handover::{
+use bridge::experiment::handover::demo::{
     ClockChoice, HANDOVER_CONFIG, HandoverDemoOptions, HandoverDemoReport, HandoverFault, handover,
     handover_world_config,
 };
+use bridge::experiment::handover::lockstep::{
+    VirtualFault, VirtualHandoverOptions, run_virtual_handover,
+};
 use bridge::safety::StopReason;
-use bridge::vt::handover::{VirtualFault, VirtualHandoverOptions, run_virtual_handover};
 
 fn demo(name: &str, opts: HandoverDemoOptions) -> (HandoverDemoReport, OutDir) {
     let dir = OutDir::new(&format!("bridge-vt-handover-{name}"));
@@ -87,7 +89,7 @@ fn four_objects_from_10_g_to_1_5_kg_are_handed_over_placed_and_returned() {
     assert_eq!(info.clock, "virtual");
     let inspect = bridge::inspect::inspect_file(&r.capture).unwrap();
     println!("{inspect:?}");
-    let replay = bridge::replay::replay_file(&r.capture).unwrap();
+    let replay = bridge::experiment::replay::replay_file(&r.capture).unwrap();
     println!("{}", replay.summary_text());
     assert!(replay.all_match(), "{}", replay.summary_text());
     for o in &f.objects {

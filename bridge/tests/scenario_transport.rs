@@ -25,7 +25,7 @@ mod rerun;
 
 use out_dir::OutDir;
 
-use bridge::demo::{DemoFault, DemoOptions, DemoReport, transport};
+use bridge::experiment::transport::demo::{DemoFault, DemoOptions, DemoReport, transport};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 

@@ -26,7 +26,9 @@ mod rerun;
 mod topics;
 
 use bridge::capture::pb;
-use bridge::demo::{DemoFault, DemoOptions, DemoReport, emulator_calibration, transport};
+use bridge::experiment::transport::demo::{
+    DemoFault, DemoOptions, DemoReport, emulator_calibration, transport,
+};
 use protocol::netft::can::{CanAssembler, CanFrame, CanMessage, CanRequest, CanSample};
 use topics::{decoded, messages};
 
@@ -41,7 +43,7 @@ const BASE: u32 = 0x020;
 const NOMINAL_OUTCOMES: [&str; 2] = ["tool follows the hand", "run ends without a fault"];
 const STALL_OUTCOMES: [&str; 2] = ["F/T stall → safe stop", "robot at rest after stall"];
 
-fn outcome<'a>(r: &'a DemoReport, name: &str) -> &'a bridge::demo::Outcome {
+fn outcome<'a>(r: &'a DemoReport, name: &str) -> &'a bridge::experiment::scenario::Outcome {
     r.outcomes
         .iter()
         .find(|o| o.name == name)

@@ -25,7 +25,7 @@ mod rerun;
 
 use out_dir::OutDir;
 
-use bridge::demo::{DemoOptions, DemoReport, transport};
+use bridge::experiment::transport::demo::{DemoOptions, DemoReport, transport};
 
 /// Input-age budget of the nominal runs (ms), as in `scenario_transport.rs`.
 const NOMINAL_STALE_BUDGET_MS: f64 = 250.0;
@@ -202,7 +202,7 @@ fn experiment_1_closes_the_loop_over_ros1_through_a_real_rosmaster() {
     );
 
     // `bridge replay` reproduces the controller's every cycle from the capture.
-    let replay = bridge::replay::replay_file(&r.capture).expect("replay the capture");
+    let replay = bridge::experiment::replay::replay_file(&r.capture).expect("replay the capture");
     assert!(replay.all_match(), "{replay:#?}");
     assert_eq!(replay.missing_cycles, 0, "{replay:#?}");
     assert!(replay.compared > 1000, "{replay:#?}");

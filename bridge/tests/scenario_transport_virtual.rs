@@ -16,10 +16,10 @@ mod transport_outcomes;
 
 use std::hash::{DefaultHasher, Hash, Hasher};
 
-use bridge::demo::{DemoFault, DemoOptions, DemoReport, transport};
-use bridge::vt::HostStall;
-use bridge::vt::transport::TransportLinks;
-use bridge::vt::transport::VirtualTransportOptions;
+use bridge::experiment::lockstep::HostStall;
+use bridge::experiment::transport::demo::{DemoFault, DemoOptions, DemoReport, transport};
+use bridge::experiment::transport::lockstep::TransportLinks;
+use bridge::experiment::transport::lockstep::VirtualTransportOptions;
 use drivers::link::{LinkModel, Stall};
 use out_dir::OutDir;
 use transport_outcomes::{assert_passed, assert_stall_stopped};
@@ -131,11 +131,12 @@ fn the_same_seed_gives_the_same_capture_byte_for_byte() {
     assert_ne!(a.0, c.0, "different seeds, same capture");
     // The whole capture replays bit for bit.
     let bytes = std::fs::read(&capture).expect("the capture");
-    let full = bridge::replay::replay_bytes(&bytes).expect("replay");
+    let full = bridge::experiment::replay::replay_bytes(&bytes).expect("replay");
     println!("{}", full.summary_text());
     assert!(full.all_match() && full.cut_short.is_none());
     // Cut at 60 % (a run killed mid-file): the completed chunks replay, and it says so.
-    let cut = bridge::replay::replay_bytes(&bytes[..bytes.len() * 6 / 10]).expect("replay");
+    let cut =
+        bridge::experiment::replay::replay_bytes(&bytes[..bytes.len() * 6 / 10]).expect("replay");
     println!("{}", cut.summary_text());
     assert!(cut.cut_short.is_some(), "{cut:?}");
     assert!(cut.all_match(), "{cut:?}");
@@ -151,7 +152,7 @@ fn the_same_seed_gives_the_same_capture_byte_for_byte() {
 /// send meanwhile waits in the wires, as in a socket's queue.
 fn io_pause(ms: u64) -> VirtualTransportOptions {
     let stall = Stall {
-        start_ns: bridge::vt::START_NS + 10_000 * MS,
+        start_ns: bridge::experiment::lockstep::START_NS + 10_000 * MS,
         duration_ns: ms * MS,
     };
     let paused = LinkModel {
@@ -193,7 +194,7 @@ fn a_45_ms_host_stall_is_counted_as_missed_periods() {
         exp(1, Some(30.0)),
         VirtualTransportOptions {
             host_stalls: vec![HostStall {
-                start_ns: bridge::vt::START_NS + 10_000 * MS,
+                start_ns: bridge::experiment::lockstep::START_NS + 10_000 * MS,
                 duration_ns: 45 * MS,
             }],
             ..VirtualTransportOptions::default()

@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use bridge::run::{RunOptions, RunReport, run};
+use bridge::experiment::{RunOptions, RunReport, run};
 use drivers::netft::{NetFtEmulator, NetFtEmulatorConfig, SharedWrench};
 use drivers::sawyer::{SawyerEmulator, SawyerEmulatorConfig};
 

@@ -1,7 +1,7 @@
 //! Assertions shared by the transport scenario tests (UDP on the host, CAN in the VM):
 //! `#[path = "common/transport_outcomes.rs"] mod transport_outcomes;`.
 
-use bridge::demo::DemoReport;
+use bridge::experiment::transport::demo::DemoReport;
 
 /// Every outcome of the demo's table was met.
 pub fn assert_passed(report: &DemoReport) {

@@ -9,9 +9,6 @@
 //! sans-IO cores. A host stall ([`HostStall`]) pauses the bridge's side — its I/O and its RT
 //! loop — for a window of virtual time, as this machine's scheduler does to real runs.
 
-pub mod handover;
-pub mod transport;
-
 use drivers::link::Stall;
 
 /// Which clock a demo runs on.

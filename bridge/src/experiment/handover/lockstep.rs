@@ -44,17 +44,17 @@ use serde::Serialize;
 
 use crate::capture::{Capture, CaptureOptions, pb, wall_time};
 use crate::config::LoadedConfig;
-use crate::rt::{LoopSummary, RingWriter, Stamped, log_ring};
-use crate::run::RunReport;
-use crate::run::handover::{HandTracker, orientation_config};
-use crate::run::handover_cycle::{
+use crate::experiment::RunReport;
+use crate::experiment::handover::cycle::{
     FRANKA_PERIOD_NS, HandSample, HandoverInputs, HandoverLoop, HandoverRecord,
 };
-use crate::run::handover_record::HandoverRecorder;
-use crate::run::record::RecorderOptions;
+use crate::experiment::handover::record::HandoverRecorder;
+use crate::experiment::handover::{HandTracker, orientation_config};
+use crate::experiment::record::RecorderOptions;
+use crate::rt::{LoopSummary, RingWriter, Stamped, log_ring};
 use crate::safety::{FrankaLimits, FrankaSupervisor, Input, StopReason};
 
-use super::{START_NS, WALL_AT_ZERO_NS};
+use crate::experiment::lockstep::{START_NS, WALL_AT_ZERO_NS};
 
 const MS: u64 = 1_000_000;
 /// The robot's address in the virtual network (recorded as the peer of FCI frames).
@@ -687,7 +687,7 @@ fn start_motion(
         wall_offset_ns: i128::from(clock.wall_of(0)),
         period_ns: FRANKA_PERIOD_NS,
     };
-    let (log, ring) = log_ring(crate::run::RING_CAPACITY);
+    let (log, ring) = log_ring(crate::experiment::RING_CAPACITY);
     let recorder = HandoverRecorder::new(
         capture,
         ring,
@@ -772,9 +772,8 @@ enum Stage {
 pub fn run_virtual_handover(opts: &VirtualHandoverOptions) -> Result<VirtualHandoverRun> {
     let wall_start = std::time::Instant::now();
     let cfg = &opts.loaded.config;
-    let (Some(f), Some(params), Some(m)) = (cfg.franka(), cfg.handover(), &cfg.sensors.mtw) else {
-        bail!("the handover needs [robot.franka], [controller.handover] and [sensors.mtw]");
-    };
+    let setup = cfg.handover_setup().map_err(anyhow::Error::msg)?;
+    let (f, params, m) = (setup.franka, setup.params, setup.mtw);
     let vt = VirtualTime::new(START_NS, WALL_AT_ZERO_NS);
     let clock = Clock::virtual_clock(Arc::clone(&vt));
 

@@ -1,4 +1,4 @@
-//! `bridge replay FILE.mcap`: re-runs paper B's transport controller offline on the inputs a
+//! `bridge replay` of a transport capture: re-runs paper B's transport controller offline on the inputs a
 //! `bridge run` capture recorded and checks every output bit for bit against the recording.
 //!
 //! [`TransportController::step`] is deterministic (same parameters and inputs in the same order
@@ -13,17 +13,15 @@
 //! capture's `Signals` lose the sign of zero (the repeated fields of `TransportCycle` keep it).
 
 use std::collections::{BTreeMap, HashMap};
-use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use controllers::model::Joints;
 use controllers::transport::{TransportController, TransportInput, TransportParams};
 use prost::Message;
 
-use crate::bitcompare::Comparer;
-pub use crate::bitcompare::{Mismatch, ReplayReport};
+use super::record::signal_values;
+use crate::bitcompare::{Comparer, ReplayReport};
 use crate::capture::pb;
-use crate::run::record::signal_values;
 
 fn joints(field: &str, cycle: u64, v: &[f64]) -> Result<[f64; 7]> {
     <[f64; 7]>::try_from(v)
@@ -34,21 +32,18 @@ fn joints(field: &str, cycle: u64, v: &[f64]) -> Result<[f64; 7]> {
 pub fn params_of(info: &pb::RunInfo) -> Result<TransportParams> {
     let config = crate::config::parse(&info.config_path, &info.config_toml)
         .context("parsing the configuration recorded in the capture's RunInfo")?;
-    Ok(*config.transport())
+    config
+        .transport()
+        .copied()
+        .context("the recorded configuration has no [controller.transport]")
 }
 
-/// Replays the capture held in `bytes`. Errors (exit code 2) when the file is not a readable
-/// capture of a transport run; mismatches are in the report.
-pub fn replay_bytes(bytes: &[u8]) -> Result<ReplayReport> {
+/// Replays the transport capture held in `bytes`. Errors (exit code 2) when the file is not a
+/// readable capture of a transport run; mismatches are in the report.
+pub fn replay_transport_bytes(bytes: &[u8]) -> Result<ReplayReport> {
     let mut info = None;
     let mut cycles = Vec::new();
     let mut signals: HashMap<u64, BTreeMap<String, f64>> = HashMap::new();
-    if !bytes.starts_with(mcap::MAGIC) {
-        bail!("not an MCAP file (no MCAP magic at the start)");
-    }
-    if crate::run::handover_replay::is_handover_capture(bytes) {
-        return crate::run::handover_replay::replay_handover_bytes(bytes);
-    }
     let stream = mcap::MessageStream::new(bytes).context("not an MCAP file")?;
     let mut cut_short = None;
     for m in stream {
@@ -145,11 +140,4 @@ pub fn replay_bytes(bytes: &[u8]) -> Result<ReplayReport> {
         }
     }
     Ok(report)
-}
-
-/// Reads and replays `path` (the `bridge replay` command).
-pub fn replay_file(path: &Path) -> Result<ReplayReport> {
-    let bytes =
-        std::fs::read(path).with_context(|| format!("reading capture {}", path.display()))?;
-    replay_bytes(&bytes).with_context(|| format!("replaying {}", path.display()))
 }

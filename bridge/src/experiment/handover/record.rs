@@ -11,12 +11,12 @@ use std::time::Duration;
 use anyhow::Result;
 use controllers::handover::{GripperRequest, GripperResult, Phase};
 
-use super::handover_cycle::{FRANKA_PERIOD_NS, HandoverRecord};
-use super::record::{
-    RecorderOptions, RecorderReport, TapReport, loop_timing, pose_messages, safety_event,
-};
+use super::cycle::{FRANKA_PERIOD_NS, HandoverRecord};
 use crate::capture::{Capture, ChannelId, foxglove, pb, wall_time};
 use crate::config::CaptureChannel;
+use crate::experiment::record::{
+    RecorderOptions, RecorderReport, TapReport, loop_timing, pose_messages, safety_event,
+};
 use crate::rt::{LoopStats, RingReader};
 
 use crate::safety::FrankaMode;
@@ -170,7 +170,7 @@ pub struct HandoverRecorder {
     pose_ch: ChannelId,
     reference_ch: ChannelId,
     tf_ch: ChannelId,
-    taps: super::record::TapSet,
+    taps: crate::experiment::record::TapSet,
     /// Frames handed over directly (virtual wires), per device, with `/raw/taps` counts.
     direct: BTreeMap<String, TapReport>,
     direct_stats_ch: Option<ChannelId>,
@@ -209,7 +209,7 @@ impl HandoverRecorder {
         let timing_ch = want(CaptureChannel::Timing)
             .then(|| capture.channel::<pb::LoopTiming>("/timing"))
             .transpose()?;
-        let taps = super::record::TapSet::new(&mut capture, taps)?;
+        let taps = crate::experiment::record::TapSet::new(&mut capture, taps)?;
         let pose_ch = capture.channel::<foxglove::PoseInFrame>("/panda/ee_pose")?;
         let reference_ch = capture.channel::<foxglove::PoseInFrame>("/panda/ee_reference")?;
         let tf_ch = capture.channel::<foxglove::FrameTransform>("/tf")?;
@@ -422,7 +422,7 @@ pub fn run_handover_recorder(
         let busy = rec.pump()?;
         if finished {
             // The last command and the state answering it are still in the taps.
-            std::thread::sleep(super::record::TAP_GRACE);
+            std::thread::sleep(crate::experiment::record::TAP_GRACE);
             rec.pump()?;
             break;
         }

@@ -34,17 +34,21 @@ use drivers::xsens::driver::{StationDriver, StationDriverConfig, StationEvent};
 use drivers::xsens::orientation::{AwindaPipeline, OrientationConfig};
 use protocol::fci::RobotMode;
 
-use super::handover_cycle::{
-    GripperCommand, HandSample, HandoverIo, HandoverLoop, MAX_MTWS, MtwOrientation,
-};
-use super::handover_record::run_handover_recorder;
+pub mod cycle;
+pub mod demo;
+pub mod lockstep;
+pub mod record;
+pub mod replay;
+
 use super::{
     RING_CAPACITY, RunOptions, RunReport, avoid_core, install_signal_handler, io_runtime,
     start_capture,
 };
-use crate::config::{Config, FrankaConfig, LoadedConfig, MtwConfig};
+use crate::config::{Config, FrankaConfig, HandoverSetup, LoadedConfig, MtwConfig};
 use crate::rt::{SlotReader, SlotWriter, latest_value, log_ring, monotonic_ns};
 use crate::safety::{FrankaLimits, FrankaSupervisor, StopReason};
+use cycle::{GripperCommand, HandSample, HandoverIo, HandoverLoop, MAX_MTWS, MtwOrientation};
+use record::run_handover_recorder;
 
 /// The orientation pipeline's settings for the run.
 pub(crate) fn orientation_config(m: &MtwConfig, params: &HandoverParams) -> OrientationConfig {
@@ -295,11 +299,13 @@ struct RtEnd {
 }
 
 /// Runs the handover described by `loaded` until a stop; see the module docs.
-pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport> {
+pub fn run_handover(
+    loaded: &LoadedConfig,
+    setup: HandoverSetup<'_>,
+    opts: RunOptions,
+) -> Result<RunReport> {
     let cfg: &Config = &loaded.config;
-    let (Some(f), Some(params), Some(m)) = (cfg.franka(), cfg.handover(), &cfg.sensors.mtw) else {
-        bail!("the handover needs [robot.franka], [controller.handover] and [sensors.mtw]");
-    };
+    let (f, params, m) = (setup.franka, setup.params, setup.mtw);
     let rt_cpu = cfg.realtime.cpu;
     let runtime = io_runtime(rt_cpu)?;
 
@@ -412,12 +418,8 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
     let setup = setup_rx
         .recv()
         .context("the RT thread ended before reporting its set-up")?;
-    let (refusals, capture_path, capture, rec_opts) = start_capture(
-        loaded,
-        &opts,
-        &setup,
-        super::handover_cycle::FRANKA_PERIOD_NS,
-    )?;
+    let (refusals, capture_path, capture, rec_opts) =
+        start_capture(loaded, &opts, &setup, cycle::FRANKA_PERIOD_NS)?;
     let hold_ms = cfg.safety.imu_max_age_ms;
     let ee_frame = params.ee_frame;
     let recorder = std::thread::Builder::new()

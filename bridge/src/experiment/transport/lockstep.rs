@@ -31,13 +31,14 @@ use protocol::netft::tcp::CalInfoReply;
 use protocol::sawyer::{self, JointCommand, Mode, datagram::Body};
 use serde::{Deserialize, Serialize};
 
-use super::{HostStall, START_NS, WALL_AT_ZERO_NS, stalled_until, wake_at};
 use crate::capture::{Capture, CaptureOptions, pb, wall_time};
 use crate::config::{Config, LoadedConfig, NetFtTransport};
+use crate::experiment::RunReport;
+use crate::experiment::lockstep::{HostStall, START_NS, WALL_AT_ZERO_NS, stalled_until, wake_at};
+use crate::experiment::record::RecorderOptions;
+use crate::experiment::transport::cycle::{CycleInputs, RobotSample, TransportLoop, WrenchSample};
+use crate::experiment::transport::record::TransportRecorder;
 use crate::rt::{Stamped, Wake};
-use crate::run::RunReport;
-use crate::run::cycle::{CycleInputs, RobotSample, TransportLoop, WrenchSample};
-use crate::run::record::{RecorderOptions, TransportRecorder};
 use crate::safety::{RobotFlags, SafetyLimits, Supervisor};
 
 const MS: u64 = 1_000_000;
@@ -176,12 +177,8 @@ pub fn run(
 ) -> Result<TransportRunResult> {
     let begin = std::time::Instant::now();
     let cfg: &Config = &loaded.config;
-    let Some(s) = cfg.sawyer() else {
-        bail!("the configuration has no [robot.sawyer]");
-    };
-    let Some(n) = &cfg.sensors.netft else {
-        bail!("the configuration has no [sensors.netft]");
-    };
+    let setup = cfg.transport_setup().map_err(anyhow::Error::msg)?;
+    let (s, n) = (setup.sawyer, setup.netft);
     if n.transport != NetFtTransport::Udp {
         bail!("the virtual clock runs the Net F/T over RDT (UDP) only");
     }
@@ -245,7 +242,7 @@ pub fn run(
     let mut robot_slot: Stamped<RobotSample> = Stamped::default();
     let limits = SafetyLimits::from_config(&cfg.safety, period_ns);
     let mut lp = TransportLoop::new(
-        TransportController::new(*cfg.transport()),
+        TransportController::new(*setup.params),
         Supervisor::new(limits),
         period_ns,
         None,
@@ -271,8 +268,8 @@ pub fn run(
         },
         &run_info,
     )?;
-    let (netft_tap, netft_tap_r) = drivers::tap::wire_tap("netft", crate::run::TAP_BYTES);
-    let (sawyer_tap, sawyer_tap_r) = drivers::tap::wire_tap("sawyer", crate::run::TAP_BYTES);
+    let (netft_tap, netft_tap_r) = drivers::tap::wire_tap("netft", crate::experiment::TAP_BYTES);
+    let (sawyer_tap, sawyer_tap_r) = drivers::tap::wire_tap("sawyer", crate::experiment::TAP_BYTES);
     let mut recorder = TransportRecorder::new(
         capture,
         RecorderOptions {
@@ -467,7 +464,10 @@ pub fn run(
                 netft_slot = Stamped {
                     t_ns: sample.mono_ns,
                     seq: netft_slot.seq + 1,
-                    value: crate::run::wrench_sample(&sample.wrench, sample.status),
+                    value: crate::experiment::transport::wrench_sample(
+                        &sample.wrench,
+                        sample.status,
+                    ),
                 };
             }
         }

@@ -8,7 +8,7 @@
 //! (computed from the capture's `/handover/cycle` and the world's ground truth).
 //!
 //! With [`ClockChoice::Virtual`] (`--clock virtual`) the same scenario runs in lock-step
-//! virtual time instead ([`crate::vt::handover`]): the device cores, seeded virtual wires and the
+//! virtual time instead ([`crate::experiment::handover::lockstep`]): the device cores, seeded virtual wires and the
 //! bridge's sessions and cycle core on one thread, as fast as the CPU allows, one seed giving one
 //! byte-identical capture; the outcomes are computed the same way from that capture.
 //!
@@ -34,12 +34,12 @@ use serde::Serialize;
 
 use crate::capture::pb;
 use crate::config::{Config, LoadedConfig, RobotConfig};
-use crate::demo::{Outcome, PlotHook};
-use crate::run::{RunOptions, RunReport};
+use crate::experiment::scenario::{Outcome, PlotHook, outcome_rows};
+use crate::experiment::{RunOptions, RunReport};
 use crate::safety::StopReason;
 
 /// The handover configuration (`configs/handover-panda-emulated.toml`).
-pub const HANDOVER_CONFIG: &str = include_str!("../../configs/handover-panda-emulated.toml");
+pub const HANDOVER_CONFIG: &str = include_str!("../../../../configs/handover-panda-emulated.toml");
 
 /// A fault to inject during the handover demo.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,7 +72,7 @@ pub enum HandoverFault {
     },
 }
 
-pub use crate::vt::ClockChoice;
+pub use crate::experiment::lockstep::ClockChoice;
 
 /// Options of `bridge demo handover`.
 #[derive(Debug, Clone)]
@@ -104,8 +104,8 @@ pub struct HandoverDemoOptions {
     /// The clock (wall clock by default).
     pub clock: ClockChoice,
     /// The virtual wires (virtual clock only; default: loopback-like, see
-    /// [`crate::vt::handover::HandoverLinks`]).
-    pub links: Option<crate::vt::handover::HandoverLinks>,
+    /// [`crate::experiment::handover::lockstep::HandoverLinks`]).
+    pub links: Option<crate::experiment::handover::lockstep::HandoverLinks>,
 }
 
 impl Default for HandoverDemoOptions {
@@ -159,9 +159,8 @@ pub fn start_handover_emulators(
     faults: FaultConfig,
     ephemeral: bool,
 ) -> Result<HandoverEmulators> {
-    let (Some(f), Some(m)) = (cfg.franka(), &cfg.sensors.mtw) else {
-        bail!("the configuration has no [robot.franka] and [sensors.mtw]");
-    };
+    let setup = cfg.handover_setup().map_err(anyhow::Error::msg)?;
+    let (f, m) = (setup.franka, setup.mtw);
     let world = SharedHandoverWorld::new(world_cfg);
     let (bind, port, hand_port) = if ephemeral {
         (std::net::Ipv4Addr::LOCALHOST.into(), 0, 0)
@@ -348,7 +347,7 @@ impl HandoverDemoReport {
             "paper A handover — {}\n",
             if self.passed() { "PASS" } else { "FAIL" }
         );
-        s.push_str(&crate::demo::outcome_rows(&self.outcomes, [30, 24, 16]));
+        s.push_str(&outcome_rows(&self.outcomes, [30, 24, 16]));
         if self.clock == "virtual" {
             s.push_str(&format!(
                 "  virtual clock: {:.1} s simulated in {:.2} s wall ({:.1}× real time)\n",
@@ -824,9 +823,12 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
         bail!("--seconds must be at least 5, got {}", opts.seconds);
     }
     let mut loaded = load_config(opts)?;
-    let Some(params) = loaded.config.handover().cloned() else {
-        bail!("the configuration has no [controller.handover]");
-    };
+    let params = loaded
+        .config
+        .handover_setup()
+        .map_err(anyhow::Error::msg)?
+        .params
+        .clone();
     let world_cfg = handover_world_config(&params, opts.objects, opts.seed)?;
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
@@ -926,7 +928,7 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
     };
     let runner = std::thread::Builder::new()
         .name("demo-run".into())
-        .spawn(move || crate::run::run(&loaded, run_opts))
+        .spawn(move || crate::experiment::run(&loaded, run_opts))
         .context("spawning the run")?;
 
     let begin = Instant::now();
@@ -1057,8 +1059,8 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
 }
 
 /// The demo's fault in virtual time.
-fn virtual_fault(f: HandoverFault) -> crate::vt::handover::VirtualFault {
-    use crate::vt::handover::VirtualFault as V;
+fn virtual_fault(f: HandoverFault) -> crate::experiment::handover::lockstep::VirtualFault {
+    use crate::experiment::handover::lockstep::VirtualFault as V;
     match f {
         HandoverFault::PacketLoss(p) => V::StateLoss(p),
         HandoverFault::CommandStall { after_ms, stall_ms } => {
@@ -1079,8 +1081,8 @@ fn handover_virtual(
     // Wall time of the whole demo, for the speed figure only (not on the virtual path).
     let wall = Instant::now();
     let capture = opts.out.join("handover.mcap");
-    let run =
-        crate::vt::handover::run_virtual_handover(&crate::vt::handover::VirtualHandoverOptions {
+    let run = crate::experiment::handover::lockstep::run_virtual_handover(
+        &crate::experiment::handover::lockstep::VirtualHandoverOptions {
             loaded,
             world: world_cfg.clone(),
             seed: opts.seed,
@@ -1090,7 +1092,8 @@ fn handover_virtual(
             fault: opts.fault.map(virtual_fault),
             recover_for_s: None,
             progress: opts.progress,
-        })?;
+        },
+    )?;
     let truth_csv = opts.out.join("handover-world.csv");
     write_truth_csv(&truth_csv, &run.trace)?;
     let cycles = read_cycles(&run.report.capture_path)?;

@@ -25,18 +25,16 @@ use serde::Serialize;
 
 use crate::capture::pb;
 use crate::config::{Config, LoadedConfig, RobotConfig};
-use crate::run::{RunOptions, RunReport};
+use crate::experiment::scenario::{Outcome, PlotHook, outcome_rows};
+use crate::experiment::{RunOptions, RunReport};
 use crate::safety::{Input, StopReason};
 
 /// The configuration of experiment 1 (`configs/transport-sawyer-emulated.toml`).
-pub const EXPERIMENT1_CONFIG: &str = include_str!("../../configs/transport-sawyer-emulated.toml");
+pub const EXPERIMENT1_CONFIG: &str =
+    include_str!("../../../../configs/transport-sawyer-emulated.toml");
 /// The configuration of experiment 2 (`configs/transport-sawyer-emulated-exp2.toml`).
 pub const EXPERIMENT2_CONFIG: &str =
-    include_str!("../../configs/transport-sawyer-emulated-exp2.toml");
-
-/// Draws the figures of a capture into a directory and returns the files written: the one
-/// place `bridge demo` hands its capture to the plotter (`bridge plot`), when one is given.
-pub type PlotHook = fn(capture: &Path, out_dir: &Path) -> Result<Vec<PathBuf>>;
+    include_str!("../../../../configs/transport-sawyer-emulated-exp2.toml");
 
 /// A fault to inject during the demo.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -76,9 +74,9 @@ pub struct DemoOptions {
     /// (0.2° / 0.5°, [`boundary_layer_deg`]): for a loop that does not run on an RT PC's timing
     /// (the CAN scenario in the software-emulated VM; see its test).
     pub boundary_layer_deg: Option<f64>,
-    /// Run in virtual time (the lock-step harness, [`crate::vt::transport`]) with these wires
+    /// Run in virtual time (the lock-step harness, [`crate::experiment::transport::lockstep`]) with these wires
     /// and host stalls instead of the real emulators and `bridge run` on the wall clock.
-    pub virtual_time: Option<crate::vt::transport::VirtualTransportOptions>,
+    pub virtual_time: Option<crate::experiment::transport::lockstep::VirtualTransportOptions>,
 }
 
 impl Default for DemoOptions {
@@ -265,12 +263,8 @@ pub async fn start_transport_emulators(
     world_cfg: TransportWorldConfig,
     ephemeral: bool,
 ) -> Result<TransportEmulators> {
-    let Some(s) = cfg.sawyer() else {
-        bail!("the configuration has no [robot.sawyer]");
-    };
-    let Some(n) = &cfg.sensors.netft else {
-        bail!("the configuration has no [sensors.netft]");
-    };
+    let setup = cfg.transport_setup().map_err(anyhow::Error::msg)?;
+    let (s, n) = (setup.sawyer, setup.netft);
     let world = SharedTransportWorld::new(world_cfg);
     let sawyer = match s.transport {
         crate::config::SawyerTransport::Ros1 => {
@@ -371,47 +365,6 @@ pub async fn start_transport_emulators(
         netft: Some(netft),
         netft_can,
     })
-}
-
-/// One outcome of the scenario, next to what paper B reports.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Outcome {
-    /// What is checked.
-    pub name: String,
-    /// The bound it is checked against.
-    pub bound: String,
-    /// What paper B reports.
-    pub paper: String,
-    /// What this run measured.
-    pub measured: String,
-    /// Met or not.
-    pub pass: bool,
-}
-
-/// The outcome rows of a demo's summary table (header first); `widths` are those of the
-/// measured, bound and paper columns.
-pub(crate) fn outcome_rows(outcomes: &[Outcome], widths: [usize; 3]) -> String {
-    let w = outcomes
-        .iter()
-        .map(|o| o.name.chars().count())
-        .max()
-        .unwrap_or(0);
-    let [m, b, p] = widths;
-    let mut s = format!(
-        "  {:<w$}  {:<m$}  {:<b$}  {:<p$}  result\n",
-        "outcome", "measured", "bound", "paper"
-    );
-    for o in outcomes {
-        s.push_str(&format!(
-            "  {:<w$}  {:<m$}  {:<b$}  {:<p$}  {}\n",
-            o.name,
-            o.measured,
-            o.bound,
-            o.paper,
-            if o.pass { "ok" } else { "FAILED" }
-        ));
-    }
-    s
 }
 
 /// The figures of one transport run.
@@ -890,7 +843,11 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
     if let Some(iface) = &opts.netft_can {
         use_netft_can(&mut loaded.config, iface)?;
     }
-    let params = *loaded.config.transport();
+    let params = *loaded
+        .config
+        .transport_setup()
+        .map_err(anyhow::Error::msg)?
+        .params;
     let world_cfg = transport_world_config(&params, opts.seconds, opts.seed)?;
     let trace_period = world_cfg.trace_period;
     let path_s = world_cfg.operator.duration;
@@ -914,7 +871,8 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
             }
             let mut v = v.clone();
             if let Some(DemoFault::NetftStall(after)) = opts.fault {
-                v.fault = Some(crate::vt::transport::VirtualFault::NetftStall(after));
+                v.fault =
+                    Some(crate::experiment::transport::lockstep::VirtualFault::NetftStall(after));
             }
             v.max_seconds = 2.0 * path_s + 30.0;
             let command_line = format!(
@@ -927,7 +885,13 @@ pub fn transport(opts: &DemoOptions) -> Result<DemoReport> {
                     opts.experiment, v.seed
                 );
             }
-            crate::vt::transport::run(&loaded, world_cfg, &capture, &command_line, &v)?
+            crate::experiment::transport::lockstep::run(
+                &loaded,
+                world_cfg,
+                &capture,
+                &command_line,
+                &v,
+            )?
         }
         None => transport_wall_clock(opts, loaded, world_cfg, &capture, path_s)?,
     };
@@ -942,7 +906,7 @@ fn transport_wall_clock(
     world_cfg: TransportWorldConfig,
     capture: &Path,
     path_s: f64,
-) -> Result<crate::vt::transport::TransportRunResult> {
+) -> Result<crate::experiment::transport::lockstep::TransportRunResult> {
     let started = Instant::now();
     let io = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -998,7 +962,7 @@ fn transport_wall_clock(
     };
     let runner = std::thread::Builder::new()
         .name("demo-run".into())
-        .spawn(move || crate::run::run(&loaded, run_opts))
+        .spawn(move || crate::experiment::run(&loaded, run_opts))
         .context("spawning the run")?;
 
     let begin = Instant::now();
@@ -1086,7 +1050,7 @@ fn transport_wall_clock(
     io.shutdown_timeout(Duration::from_millis(200));
 
     // The drivers, the world and the capture stamp with the one clock (drivers::clock).
-    Ok(crate::vt::transport::TransportRunResult {
+    Ok(crate::experiment::transport::lockstep::TransportRunResult {
         run,
         trace,
         held_window_ns: gripped.map(|g| (g, let_go.unwrap_or(u64::MAX))),
@@ -1104,9 +1068,9 @@ fn transport_report(
     opts: &DemoOptions,
     params: &TransportParams,
     trace_period: f64,
-    r: crate::vt::transport::TransportRunResult,
+    r: crate::experiment::transport::lockstep::TransportRunResult,
 ) -> Result<DemoReport> {
-    let crate::vt::transport::TransportRunResult {
+    let crate::experiment::transport::lockstep::TransportRunResult {
         run,
         trace,
         held_window_ns: window,
