@@ -792,7 +792,7 @@ fn stale_hand_orientation_holds_the_reference_and_fresh_samples_resume_the_reach
         GripperCommand, HandSample, HandoverIo, HandoverLoop, MtwOrientation,
     };
     use bridge::rt::{latest_value, log_ring};
-    use bridge::safety::{FrankaLimits, FrankaSupervisor};
+    use bridge::safety::franka::{FrankaLimits, FrankaSupervisor};
     use controllers::handover::{GripperFeedback, HandoverController, HandoverParams};
     use protocol::fci::{ControllerMode, RobotState};
 
@@ -865,7 +865,7 @@ fn stale_hand_orientation_holds_the_reference_and_fresh_samples_resume_the_reach
         t += ms;
         let (hold, q_ref, mode) = step(&mut lp, &mut state, t);
         assert!(
-            matches!(mode, bridge::safety::FrankaMode::Running),
+            matches!(mode, bridge::safety::franka::FrankaMode::Running),
             "a hold, not a stop"
         );
         // Older than the controller's imu_max_age (50 ms) the sample is no longer used, and

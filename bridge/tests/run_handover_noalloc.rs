@@ -13,7 +13,8 @@ use bridge::experiment::handover::cycle::{
     GripperCommand, HandSample, HandoverIo, HandoverLoop, MtwOrientation,
 };
 use bridge::rt::{latest_value, log_ring, monotonic_ns};
-use bridge::safety::{FrankaLimits, FrankaSupervisor, StopReason};
+use bridge::safety::StopReason;
+use bridge::safety::franka::{FrankaLimits, FrankaSupervisor};
 use controllers::handover::{GripperFeedback, HandoverController, HandoverParams};
 use protocol::fci::{ControllerMode, RobotMode, RobotState};
 

@@ -10,7 +10,7 @@ use bridge::experiment::transport::cycle::{
     CycleIo, RobotSample, TransportLoop, VelocityCommand, WrenchSample,
 };
 use bridge::rt::{Wake, latest_value, log_ring, monotonic_ns};
-use bridge::safety::{RobotFlags, SafetyLimits, Supervisor};
+use bridge::safety::sawyer::{RobotFlags, SawyerLimits, SawyerSupervisor};
 use controllers::transport::{TransportController, TransportParams};
 
 const PERIOD: u64 = 20_000_000;
@@ -29,10 +29,10 @@ fn a_repeated_joint_state_holds_the_last_command() {
         log: log_w,
         operator_stop: Arc::new(AtomicBool::new(false)),
     };
-    let limits = SafetyLimits::from_config(&SafetyConfig::default(), PERIOD);
+    let limits = SawyerLimits::from_config(&SafetyConfig::default(), PERIOD);
     let mut lp = TransportLoop::new(
         TransportController::new(TransportParams::default()),
-        Supervisor::new(limits),
+        SawyerSupervisor::new(limits),
         PERIOD,
         None,
     );

@@ -12,7 +12,7 @@ use bridge::experiment::transport::cycle::{
     CycleIo, RobotSample, TransportLoop, VelocityCommand, WrenchSample,
 };
 use bridge::rt::{Wake, latest_value, log_ring, monotonic_ns};
-use bridge::safety::{RobotFlags, SafetyLimits, Supervisor};
+use bridge::safety::sawyer::{RobotFlags, SawyerLimits, SawyerSupervisor};
 use controllers::transport::{TransportController, TransportParams};
 
 /// Counts (de)allocations made by the current thread inside `assert_no_alloc` regions.
@@ -48,10 +48,10 @@ fn transport_cycle_allocates_nothing_running_and_stopping() {
         log: log_w,
         operator_stop: Arc::clone(&stop),
     };
-    let limits = SafetyLimits::from_config(&SafetyConfig::default(), PERIOD);
+    let limits = SawyerLimits::from_config(&SafetyConfig::default(), PERIOD);
     let mut lp = TransportLoop::new(
         TransportController::new(TransportParams::default()),
-        Supervisor::new(limits),
+        SawyerSupervisor::new(limits),
         PERIOD,
         None,
     );

@@ -24,7 +24,8 @@ use controllers::model::Joints;
 use protocol::fci::{RobotMode, RobotState};
 
 use crate::rt::{LoopStats, RingWriter, SlotReader, SlotWriter, Stamped, monotonic_ns};
-use crate::safety::{FrankaInputs, FrankaMode, FrankaSupervisor, JOINTS, StopReason};
+use crate::safety::franka::{FrankaInputs, FrankaMode, FrankaSupervisor};
+use crate::safety::{JOINTS, StopReason};
 
 /// MTws whose orientation is carried to the capture (the hand's is always among them).
 pub const MAX_MTWS: usize = 4;

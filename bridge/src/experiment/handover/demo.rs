@@ -34,8 +34,8 @@ use serde::Serialize;
 
 use crate::capture::pb;
 use crate::config::{Config, LoadedConfig, RobotConfig};
+use crate::experiment::runtime::{RunOptions, RunReport};
 use crate::experiment::scenario::{Outcome, PlotHook, outcome_rows};
-use crate::experiment::{RunOptions, RunReport};
 use crate::safety::StopReason;
 
 /// The handover configuration (`configs/handover-panda-emulated.toml`).
@@ -928,7 +928,10 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
     };
     let runner = std::thread::Builder::new()
         .name("demo-run".into())
-        .spawn(move || crate::experiment::run(&loaded, run_opts))
+        .spawn(move || {
+            let setup = loaded.config.handover_setup().map_err(anyhow::Error::msg)?;
+            super::run_handover(&loaded, setup, run_opts)
+        })
         .context("spawning the run")?;
 
     let begin = Instant::now();

@@ -44,15 +44,16 @@ use serde::Serialize;
 
 use crate::capture::{Capture, CaptureOptions, pb, wall_time};
 use crate::config::LoadedConfig;
-use crate::experiment::RunReport;
 use crate::experiment::handover::cycle::{
     FRANKA_PERIOD_NS, HandSample, HandoverInputs, HandoverLoop, HandoverRecord,
 };
 use crate::experiment::handover::record::HandoverRecorder;
 use crate::experiment::handover::{HandTracker, orientation_config};
 use crate::experiment::record::RecorderOptions;
+use crate::experiment::runtime::RunReport;
 use crate::rt::{LoopSummary, RingWriter, Stamped, log_ring};
-use crate::safety::{FrankaLimits, FrankaSupervisor, Input, StopReason};
+use crate::safety::franka::{FrankaLimits, FrankaSupervisor};
+use crate::safety::{Input, StopReason};
 
 use crate::experiment::lockstep::{START_NS, WALL_AT_ZERO_NS};
 
@@ -687,7 +688,7 @@ fn start_motion(
         wall_offset_ns: i128::from(clock.wall_of(0)),
         period_ns: FRANKA_PERIOD_NS,
     };
-    let (log, ring) = log_ring(crate::experiment::RING_CAPACITY);
+    let (log, ring) = log_ring(crate::experiment::runtime::RING_CAPACITY);
     let recorder = HandoverRecorder::new(
         capture,
         ring,

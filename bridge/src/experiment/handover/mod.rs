@@ -40,13 +40,14 @@ pub mod lockstep;
 pub mod record;
 pub mod replay;
 
-use super::{
+use super::runtime::{
     RING_CAPACITY, RunOptions, RunReport, avoid_core, install_signal_handler, io_runtime,
     start_capture,
 };
 use crate::config::{Config, FrankaConfig, HandoverSetup, LoadedConfig, MtwConfig};
 use crate::rt::{SlotReader, SlotWriter, latest_value, log_ring, monotonic_ns};
-use crate::safety::{FrankaLimits, FrankaSupervisor, StopReason};
+use crate::safety::StopReason;
+use crate::safety::franka::{FrankaLimits, FrankaSupervisor};
 use cycle::{GripperCommand, HandSample, HandoverIo, HandoverLoop, MAX_MTWS, MtwOrientation};
 use record::run_handover_recorder;
 
@@ -304,6 +305,7 @@ pub fn run_handover(
     setup: HandoverSetup<'_>,
     opts: RunOptions,
 ) -> Result<RunReport> {
+    opts.check()?;
     let cfg: &Config = &loaded.config;
     let (f, params, m) = (setup.franka, setup.params, setup.mtw);
     let rt_cpu = cfg.realtime.cpu;
@@ -312,7 +314,7 @@ pub fn run_handover(
     // The hand orientation, calibrated before anything moves.
     let (hand_w, hand_r) = latest_value::<HandSample>();
     let (cal_tx, cal_rx) = tokio::sync::oneshot::channel();
-    let (mtw_tap, mtw_tap_r) = drivers::tap::wire_tap("mtw", super::TAP_BYTES);
+    let (mtw_tap, mtw_tap_r) = drivers::tap::wire_tap("mtw", super::runtime::TAP_BYTES);
     let (franka_tap, franka_tap_r) = drivers::tap::wire_tap("franka", FRANKA_TAP_BYTES);
     let link_stats = Arc::new(std::sync::Mutex::new(
         drivers::xsens::driver::LinkStats::default(),

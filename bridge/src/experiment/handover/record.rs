@@ -19,7 +19,7 @@ use crate::experiment::record::{
 };
 use crate::rt::{LoopStats, RingReader};
 
-use crate::safety::FrankaMode;
+use crate::safety::franka::FrankaMode;
 
 /// The `action` of a Franka stop in `SafetyEvent`.
 pub const FRANKA_STOP_ACTION: &str = "joint_damping_then_finish";

@@ -14,7 +14,10 @@ use controllers::transport::{TransportController, TransportInput, TransportOutpu
 use crate::rt::{
     LoopStats, RingWriter, SlotReader, SlotWriter, Stamped, Wake, Waker, monotonic_ns,
 };
-use crate::safety::{Decision, Inputs, Mode, RobotFlags, StopReason, Supervisor};
+use crate::safety::StopReason;
+use crate::safety::sawyer::{
+    RobotFlags, SawyerDecision, SawyerInputs, SawyerMode, SawyerSupervisor,
+};
 
 /// The robot's latest joint state as published by the Sawyer task.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -78,8 +81,8 @@ pub struct CycleRecord {
     pub output: Option<TransportOutput>,
     /// The command sent to the robot, if any.
     pub sent: Option<[f64; 7]>,
-    /// Supervisor mode after this cycle.
-    pub mode: Mode,
+    /// SawyerSupervisor mode after this cycle.
+    pub mode: SawyerMode,
     /// A safe stop triggered in this cycle.
     pub triggered: Option<StopReason>,
 }
@@ -141,7 +144,7 @@ pub struct CycleStep {
 #[derive(Debug)]
 pub struct TransportLoop {
     controller: TransportController,
-    supervisor: Supervisor,
+    supervisor: SawyerSupervisor,
     stats: LoopStats,
     cycle: u64,
     period_ns: u64,
@@ -159,7 +162,7 @@ impl TransportLoop {
     /// A loop with period `period_ns`, ending with a ramp-down at `end_of_run_ns` if given.
     pub fn new(
         controller: TransportController,
-        supervisor: Supervisor,
+        supervisor: SawyerSupervisor,
         period_ns: u64,
         end_of_run_ns: Option<u64>,
     ) -> Self {
@@ -199,7 +202,7 @@ impl TransportLoop {
     }
 
     /// The supervisor.
-    pub fn supervisor(&self) -> &Supervisor {
+    pub fn supervisor(&self) -> &SawyerSupervisor {
         &self.supervisor
     }
 
@@ -239,7 +242,7 @@ impl TransportLoop {
             Some(p) if wake.deadline_ns > p => (wake.deadline_ns - p) as f64 * 1e-9,
             _ => self.period_ns as f64 * 1e-9,
         };
-        let supervised = Inputs {
+        let supervised = SawyerInputs {
             now_ns: start,
             netft_age_ns: netft_age,
             robot_age_ns: robot_age,
@@ -281,7 +284,7 @@ impl TransportLoop {
         if let (Some(o), true) = (&output, run_controller) {
             self.last_step = Some((rb.seq, o.dq_command.into()));
         }
-        let Decision {
+        let SawyerDecision {
             command: sent,
             triggered,
         } = self

@@ -25,8 +25,8 @@ use serde::Serialize;
 
 use crate::capture::pb;
 use crate::config::{Config, LoadedConfig, RobotConfig};
+use crate::experiment::runtime::{RunOptions, RunReport};
 use crate::experiment::scenario::{Outcome, PlotHook, outcome_rows};
-use crate::experiment::{RunOptions, RunReport};
 use crate::safety::{Input, StopReason};
 
 /// The configuration of experiment 1 (`configs/transport-sawyer-emulated.toml`).
@@ -962,7 +962,13 @@ fn transport_wall_clock(
     };
     let runner = std::thread::Builder::new()
         .name("demo-run".into())
-        .spawn(move || crate::experiment::run(&loaded, run_opts))
+        .spawn(move || {
+            let setup = loaded
+                .config
+                .transport_setup()
+                .map_err(anyhow::Error::msg)?;
+            super::run_transport(&loaded, setup, run_opts)
+        })
         .context("spawning the run")?;
 
     let begin = Instant::now();

@@ -33,13 +33,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::capture::{Capture, CaptureOptions, pb, wall_time};
 use crate::config::{Config, LoadedConfig, NetFtTransport};
-use crate::experiment::RunReport;
 use crate::experiment::lockstep::{HostStall, START_NS, WALL_AT_ZERO_NS, stalled_until, wake_at};
 use crate::experiment::record::RecorderOptions;
+use crate::experiment::runtime::RunReport;
 use crate::experiment::transport::cycle::{CycleInputs, RobotSample, TransportLoop, WrenchSample};
 use crate::experiment::transport::record::TransportRecorder;
 use crate::rt::{Stamped, Wake};
-use crate::safety::{RobotFlags, SafetyLimits, Supervisor};
+use crate::safety::sawyer::{RobotFlags, SawyerLimits, SawyerSupervisor};
 
 const MS: u64 = 1_000_000;
 /// The world's physics tick (ns).
@@ -240,10 +240,10 @@ pub fn run(
     let mut sawyer_session = SawyerSession::new(client_defaults.stale_after.as_nanos() as u64);
     let mut netft_slot: Stamped<WrenchSample> = Stamped::default();
     let mut robot_slot: Stamped<RobotSample> = Stamped::default();
-    let limits = SafetyLimits::from_config(&cfg.safety, period_ns);
+    let limits = SawyerLimits::from_config(&cfg.safety, period_ns);
     let mut lp = TransportLoop::new(
         TransportController::new(*setup.params),
-        Supervisor::new(limits),
+        SawyerSupervisor::new(limits),
         period_ns,
         None,
     );
@@ -268,8 +268,10 @@ pub fn run(
         },
         &run_info,
     )?;
-    let (netft_tap, netft_tap_r) = drivers::tap::wire_tap("netft", crate::experiment::TAP_BYTES);
-    let (sawyer_tap, sawyer_tap_r) = drivers::tap::wire_tap("sawyer", crate::experiment::TAP_BYTES);
+    let (netft_tap, netft_tap_r) =
+        drivers::tap::wire_tap("netft", crate::experiment::runtime::TAP_BYTES);
+    let (sawyer_tap, sawyer_tap_r) =
+        drivers::tap::wire_tap("sawyer", crate::experiment::runtime::TAP_BYTES);
     let mut recorder = TransportRecorder::new(
         capture,
         RecorderOptions {

@@ -27,13 +27,13 @@ use drivers::netft::{NetFtDriver, NetFtDriverConfig};
 use drivers::sawyer::{SawyerClient, SawyerClientConfig};
 use protocol::netft::rdt::StatusSeverity;
 
-use super::{
+use super::runtime::{
     RING_CAPACITY, RunOptions, RunReport, TAP_BYTES, avoid_core, install_signal_handler,
     io_runtime, start_capture,
 };
 use crate::config::{Config, LoadedConfig, TransportSetup};
 use crate::rt::{Periodic, latest_value, log_ring, monotonic_ns};
-use crate::safety::{RobotFlags, SafetyLimits, Supervisor};
+use crate::safety::sawyer::{RobotFlags, SawyerLimits, SawyerSupervisor};
 use cycle::{CycleIo, RobotSample, TransportLoop, VelocityCommand, WrenchSample};
 
 /// The drivers' ends of the wire taps recorded on `/raw/<device>/<rx|tx>`.
@@ -440,6 +440,7 @@ pub fn run_transport(
     setup: TransportSetup<'_>,
     opts: RunOptions,
 ) -> Result<RunReport> {
+    opts.check()?;
     let cfg = &loaded.config;
     let period_ns = cfg.period_ns();
     let rt_cpu = cfg.realtime.cpu;
@@ -475,7 +476,7 @@ pub fn run_transport(
         log: log_w,
         operator_stop: Arc::clone(&opts.stop),
     };
-    let limits = SafetyLimits::from_config(&cfg.safety, period_ns);
+    let limits = SawyerLimits::from_config(&cfg.safety, period_ns);
     let controller = TransportController::new(*setup.params);
     let seconds = opts.seconds;
     let (setup_tx, setup_rx) = std::sync::mpsc::channel();
@@ -483,7 +484,7 @@ pub fn run_transport(
         let _ = setup_tx.send(setup);
         let mut timer = Periodic::new(Duration::from_nanos(period_ns));
         let end = seconds.map(|s| monotonic_ns() + (s.max(0.0) * 1e9) as u64);
-        let mut lp = TransportLoop::new(controller, Supervisor::new(limits), period_ns, end);
+        let mut lp = TransportLoop::new(controller, SawyerSupervisor::new(limits), period_ns, end);
         let mut stop_at = None;
         loop {
             let wake = timer.wait();

@@ -20,7 +20,7 @@ use crate::experiment::record::{
     RecorderOptions, RecorderReport, TAP_GRACE, TapSet, loop_timing, pose_messages, safety_event,
 };
 use crate::rt::{LoopStats, RingReader};
-use crate::safety::Mode;
+use crate::safety::sawyer::SawyerMode;
 
 /// Foxglove's pose and transform of the Sawyer's `right_hand` in `base` for joint positions `q`.
 pub fn right_hand_pose(
@@ -31,11 +31,11 @@ pub fn right_hand_pose(
     pose_messages(&x, "base", "right_hand", wall_ns)
 }
 
-fn mode_name(m: &Mode) -> &'static str {
+fn mode_name(m: &SawyerMode) -> &'static str {
     match m {
-        Mode::Running => "running",
-        Mode::Ramping { .. } => "ramping",
-        Mode::Stopped { .. } => "stopped",
+        SawyerMode::Running => "running",
+        SawyerMode::Ramping { .. } => "ramping",
+        SawyerMode::Stopped { .. } => "stopped",
     }
 }
 
