@@ -4,7 +4,9 @@
 //! paper-level outcomes (the angle bands, at rest after the let-go, experiment 2, the faults)
 //! are asserted in virtual time, where this host cannot interfere
 //! (`scenario_transport_virtual.rs`); here the run must close the loop over the sockets — the
-//! tool follows the hand and the run ends on its planned stop — and its table is printed.
+//! tool follows the hand and the run ends on its planned stop — and its table is printed. The
+//! experiment-1 run is repeated with the same seed on the virtual clock and the two outcomes
+//! are compared within stated tolerances.
 //!
 //! The runs are real time and share the machine's two cores, so they run one at a time. On this
 //! shared VM the host sometimes stalls threads for more than the F/T staleness budget (50 ms),
@@ -85,8 +87,22 @@ fn assert_closed_loop(r: &DemoReport) {
     }
 }
 
+/// Tolerances of the same scenario and seed in both clocks (ours). The world, the operator's
+/// path and the controller are the same; what differs is the wires (localhost sockets and the
+/// host's scheduler against the seeded virtual links) and hence the delays the loop sees.
+mod both_clocks {
+    /// Hand and tool distances travelled, relative.
+    pub const DISTANCE_REL: f64 = 0.05;
+    /// Largest roll and pitch deviation (deg): the controller sees inputs a few ms apart.
+    pub const ANGLE_DEG: f64 = 0.3;
+    /// Mean and largest tool-to-hand offset (m).
+    pub const OFFSET_M: f64 = 0.005;
+    /// Time the hand held the tool (s): the operator script is the same.
+    pub const HELD_S: f64 = 0.5;
+}
+
 #[test]
-fn experiment_1_closes_the_loop_over_the_real_wires_on_a_40_s_path() {
+fn experiment_1_closes_the_loop_over_the_real_wires_and_matches_virtual_time() {
     let (r, _out) = run(
         "exp1",
         DemoOptions {
@@ -99,6 +115,73 @@ fn experiment_1_closes_the_loop_over_the_real_wires_on_a_40_s_path() {
     let f = &r.figures;
     assert!(f.held_s > 38.0, "held only {} s", f.held_s);
     assert!(f.max_yaw_dev_deg.is_none(), "yaw is free in experiment 1");
+
+    // The same scenario and seed on the virtual clock: the outcomes agree within the stated
+    // tolerances, and every outcome the wall run met is met there too.
+    let dir = OutDir::new("bridge-scenario-exp1-virtual");
+    let v = transport(&DemoOptions {
+        experiment: 1,
+        seconds: Some(40.0),
+        out: dir.path().to_path_buf(),
+        handle_signals: false,
+        virtual_time: Some(
+            bridge::experiment::transport::lockstep::VirtualTransportOptions {
+                seed: DemoOptions::default().seed,
+                ..Default::default()
+            },
+        ),
+        ..DemoOptions::default()
+    })
+    .expect("the virtual run must run");
+    println!("{}", v.table());
+    let g = &v.figures;
+    let rel = |a: f64, b: f64| (a - b).abs() / a.abs().max(b.abs()).max(1e-9);
+    let checks = [
+        (
+            "hand distance",
+            rel(f.hand_distance_m, g.hand_distance_m),
+            both_clocks::DISTANCE_REL,
+        ),
+        (
+            "tool distance",
+            rel(f.tool_distance_m, g.tool_distance_m),
+            both_clocks::DISTANCE_REL,
+        ),
+        (
+            "max roll deviation",
+            (f.max_roll_dev_deg - g.max_roll_dev_deg).abs(),
+            both_clocks::ANGLE_DEG,
+        ),
+        (
+            "max pitch deviation",
+            (f.max_pitch_dev_deg - g.max_pitch_dev_deg).abs(),
+            both_clocks::ANGLE_DEG,
+        ),
+        (
+            "mean offset",
+            (f.mean_offset_m - g.mean_offset_m).abs(),
+            both_clocks::OFFSET_M,
+        ),
+        (
+            "max offset",
+            (f.max_offset_m - g.max_offset_m).abs(),
+            both_clocks::OFFSET_M,
+        ),
+        ("held", (f.held_s - g.held_s).abs(), both_clocks::HELD_S),
+    ];
+    for (name, diff, tol) in checks {
+        println!("both clocks: {name}: difference {diff:.4} (tolerance {tol})");
+    }
+    for (name, diff, tol) in checks {
+        assert!(diff <= tol, "{name}: wall {f:?} vs virtual {g:?}");
+    }
+    for o in r.outcomes.iter().filter(|o| o.pass) {
+        let in_virtual = v.outcomes.iter().find(|x| x.name == o.name);
+        assert!(
+            in_virtual.is_some_and(|x| x.pass),
+            "met on the wall clock, not in virtual time: {o:?} vs {in_virtual:?}"
+        );
+    }
 }
 
 #[test]
