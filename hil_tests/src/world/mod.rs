@@ -1,11 +1,12 @@
 //! One simulated, seeded, deterministic world: the Panda with its gripper and payloads
 //! ([`panda`]), the Sawyer with its joint-velocity servo and tool load ([`sawyer`]) and the scripted
-//! human ([`operator`]). Pure simulation: no sockets, no clocks, no threads; time advances only
+//! human ([`operator`], optionally turning its hand as a recording did: [`hand_replay`]). Pure simulation: no sockets, no clocks, no threads; time advances only
 //! through the `step` calls, so the same seed and the same inputs give bit-identical outputs.
 //!
 //! The device emulators in `drivers`-based code read the state out of these types and feed the
 //! commands they receive back in. See `docs/world.md` for fidelity and limits.
 
+pub mod hand_replay;
 pub mod operator;
 pub mod panda;
 pub mod rng;

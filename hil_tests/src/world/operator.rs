@@ -12,9 +12,12 @@
 //! Every trajectory is an analytic function of time (minimum-jerk segments plus a tremor made
 //! of seeded sinusoids), so velocities and accelerations are exact, not differentiated.
 
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::hand_replay::HandOrientationReplay;
 use super::panda::{GraspObject, PandaWorld};
 use super::rng::SimRng;
 use super::{Wrench, gravity_vector};
@@ -170,6 +173,11 @@ pub struct HandoverConfig {
     pub tremor_position: f64,
     /// Hand angle tremor, RMS per Euler angle (rad).
     pub tremor_angle: f64,
+    /// A recorded hand orientation that replaces the scripted turns and the angle tremor,
+    /// replayed from the script's start relative to its first sample (R_h^b = R_calib·R_rel,
+    /// see [`HandOrientationReplay`]); the positions keep the script. Not serialised.
+    #[serde(skip)]
+    pub hand_orientation: Option<Arc<HandOrientationReplay>>,
 }
 
 impl Default for HandoverConfig {
@@ -197,6 +205,7 @@ impl Default for HandoverConfig {
             reach_radius: 0.03,
             tremor_position: 0.0002,
             tremor_angle: d(0.3),
+            hand_orientation: None,
         }
     }
 }
@@ -416,10 +425,17 @@ impl HandoverOperator {
         let (e, de, _) = self.angles.eval(t);
         let (te, tde, _) = self.ang_tremor.eval(t);
         let (e, de) = (e + te, de + tde);
-        let rel = rot_zyx(&e);
+        let (e, rel, quat, rate) = match &self.cfg.hand_orientation {
+            Some(rec) => rec.hand_at(t),
+            None => {
+                let rel = rot_zyx(&e);
+                let q =
+                    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rel));
+                (e, rel, [q.w, q.i, q.j, q.k], body_rate_zyx(&e, &de))
+            }
+        };
         let r = self.cfg.r_calib * rel;
         let acc = a + ta;
-        let quat = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rel));
         HandSample {
             time: t,
             position: p + tp,
@@ -427,8 +443,8 @@ impl HandoverOperator {
             acceleration: acc,
             orientation: r,
             euler: e,
-            quaternion: [quat.w, quat.i, quat.j, quat.k],
-            angular_rate: body_rate_zyx(&e, &de),
+            quaternion: quat,
+            angular_rate: rate,
             specific_force: r.transpose() * (acc - gravity_vector()),
             phase: self.phase,
             holding: self.holding,
