@@ -12,6 +12,9 @@
 //! bridge's sessions and cycle core on one thread, as fast as the CPU allows, one seed giving one
 //! byte-identical capture; the outcomes are computed the same way from that capture.
 //!
+//! With [`HandoverDemoOptions::hand_recording`] (`--hand-recording REC.mcap`) the operator's
+//! hand turns as a recorded MTw did ([`crate::hand_recording`]), on either clock.
+//!
 //! [`start_handover_emulators`] is shared with `bridge emulate all`.
 
 use std::path::{Path, PathBuf};
@@ -106,6 +109,9 @@ pub struct HandoverDemoOptions {
     /// The virtual wires (virtual clock only; default: loopback-like, see
     /// [`crate::vt::handover::HandoverLinks`]).
     pub links: Option<crate::vt::handover::HandoverLinks>,
+    /// A recorded hand orientation the operator replays (`--hand-recording`; see
+    /// [`crate::hand_recording`]); none: the scripted turns.
+    pub hand_recording: Option<Arc<crate::hand_recording::HandRecording>>,
 }
 
 impl Default for HandoverDemoOptions {
@@ -125,6 +131,7 @@ impl Default for HandoverDemoOptions {
             plot: None,
             clock: ClockChoice::Wall,
             links: None,
+            hand_recording: None,
         }
     }
 }
@@ -334,6 +341,8 @@ pub struct HandoverDemoReport {
     pub speed: f64,
     /// The wires' counters (virtual clock only).
     pub wires: std::collections::BTreeMap<String, drivers::link::LinkStats>,
+    /// The recording that turned the operator's hand, if one did.
+    pub hand_recording: Option<crate::hand_recording::HandRecordingReport>,
 }
 
 impl HandoverDemoReport {
@@ -368,6 +377,9 @@ impl HandoverDemoReport {
             self.capture.display(),
             self.truth_csv.display()
         ));
+        if let Some(h) = &self.hand_recording {
+            s.push_str(&h.line());
+        }
         for p in &self.plots {
             s.push_str(&format!("  figure: {}\n", p.display()));
         }
@@ -827,7 +839,10 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
     let Some(params) = loaded.config.handover().cloned() else {
         bail!("the configuration has no [controller.handover]");
     };
-    let world_cfg = handover_world_config(&params, opts.objects, opts.seed)?;
+    let mut world_cfg = handover_world_config(&params, opts.objects, opts.seed)?;
+    if let Some(r) = &opts.hand_recording {
+        world_cfg = r.drive(world_cfg);
+    }
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
     if opts.clock == ClockChoice::Virtual {
@@ -1053,6 +1068,7 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
         harness_wall_s: 0.0,
         speed: 0.0,
         wires: std::collections::BTreeMap::new(),
+        hand_recording: opts.hand_recording.as_ref().map(|r| r.report(&trace)),
     })
 }
 
@@ -1123,5 +1139,6 @@ fn handover_virtual(
         harness_wall_s: run.wall_s,
         speed: run.virtual_s / run.wall_s.max(1e-9),
         wires: run.wires,
+        hand_recording: opts.hand_recording.as_ref().map(|r| r.report(&run.trace)),
     })
 }

@@ -10,6 +10,7 @@ pub mod demo_handover;
 pub mod emulate_cmd;
 pub mod emulate_sensors;
 pub mod error_text;
+pub mod hand_recording;
 pub mod inspect;
 pub mod model_cmd;
 pub mod plot;

@@ -135,6 +135,15 @@ enum DemoScenario {
         /// lock-step harness: deterministic, faster than real time).
         #[arg(long, value_enum, default_value_t = bridge::vt::ClockChoice::Wall)]
         clock: bridge::vt::ClockChoice,
+        /// Turn the operator's hand as a recorded MTw did: an Awinda capture from `bridge
+        /// import REC.mtb --out REC.mcap`, replayed relative to its first sample from the
+        /// script's start, its last sample held after its end (docs/xsens.md).
+        #[arg(long)]
+        hand_recording: Option<std::path::PathBuf>,
+        /// With --hand-recording: the MTw's id (hex, e.g. 00B41000); default: the only or the
+        /// lowest one.
+        #[arg(long, requires = "hand_recording")]
+        hand_mtw: Option<String>,
     },
     /// Cooperative transport on the emulated Sawyer (paper B §8.3).
     Transport {
@@ -293,8 +302,19 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     state_budget_cycles,
                     json,
                     clock,
+                    hand_recording,
+                    hand_mtw,
                 },
         } => {
+            let hand_recording = match hand_recording {
+                Some(path) => {
+                    let r =
+                        bridge::hand_recording::HandRecording::load(&path, hand_mtw.as_deref())?;
+                    eprintln!("demo: {}", r.describe());
+                    Some(std::sync::Arc::new(r))
+                }
+                None => None,
+            };
             let report =
                 bridge::demo_handover::handover(&bridge::demo_handover::HandoverDemoOptions {
                     config,
@@ -304,6 +324,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     state_budget_cycles,
                     plot: Some(plot_into_figures),
                     clock,
+                    hand_recording,
                     ..bridge::demo_handover::HandoverDemoOptions::default()
                 })?;
             print_demo(
