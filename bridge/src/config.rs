@@ -234,6 +234,10 @@ pub struct MtwConfig {
     /// Seconds to wait for the MTws to join.
     #[serde(default = "default_join_timeout")]
     pub join_timeout_s: f64,
+    /// Seconds to keep trying to open the station and start measuring before `bridge run`
+    /// gives up (exit code 2, the port and what to check said once); 0: keep trying.
+    #[serde(default = "default_mtw_start_timeout")]
+    pub start_timeout_s: f64,
     /// Paper A eq. (18) calibration: live samples of the hand MTw, taken while the operator
     /// holds the calibration pose, before the current orientation becomes the reference.
     #[serde(default = "default_calibration_samples")]
@@ -525,6 +529,9 @@ fn default_mtw_channel() -> u8 {
 }
 fn default_join_timeout() -> f64 {
     10.0
+}
+fn default_mtw_start_timeout() -> f64 {
+    20.0
 }
 fn default_calibration_samples() -> u32 {
     100
@@ -946,6 +953,15 @@ fn validate_franka(c: &Config, f: &FrankaConfig) -> Result<(), Invalid> {
         ));
     }
     positive("sensors.mtw.join_timeout_s", m.join_timeout_s)?;
+    if !(m.start_timeout_s.is_finite() && m.start_timeout_s >= 0.0) {
+        return Err(bad(
+            "sensors.mtw.start_timeout_s",
+            format!(
+                "must be 0 (keep trying) or a positive number, got {}",
+                m.start_timeout_s
+            ),
+        ));
+    }
     if m.calibration_samples == 0 {
         return Err(bad(
             "sensors.mtw.calibration_samples",

@@ -181,12 +181,13 @@ impl HandTracker {
 }
 
 /// The station task: StationDriver → [`HandTracker`] → hand slot. `calibrated` fires once the
-/// first calibrated hand sample is published.
+/// first calibrated hand sample is published, or with the driver's reason when it gave up at
+/// `sensors.mtw.start_timeout_s`.
 async fn mtw_task(
     m: MtwConfig,
     orientation: OrientationConfig,
     mut hand_slot: SlotWriter<HandSample>,
-    calibrated: tokio::sync::oneshot::Sender<u32>,
+    calibrated: tokio::sync::oneshot::Sender<Result<u32, String>>,
     tap: drivers::tap::WireTap,
     link_stats: Arc<std::sync::Mutex<drivers::xsens::driver::LinkStats>>,
 ) {
@@ -196,9 +197,12 @@ async fn mtw_task(
     dcfg.mtws = m.mtws;
     dcfg.join_timeout = Duration::from_secs_f64(m.join_timeout_s);
     dcfg.update_rate = m.rate_hz;
+    dcfg.timing.start_timeout =
+        (m.start_timeout_s > 0.0).then(|| Duration::from_secs_f64(m.start_timeout_s.min(1e6)));
     let mut driver = StationDriver::spawn_with_tap(dcfg, Some(tap));
     let mut tracker = HandTracker::new(&m, orientation);
     let mut calibrated = Some(calibrated);
+    let mut measured = false;
     while let Some(event) = driver.next().await {
         if let Ok(mut l) = link_stats.lock() {
             *l = driver.stats();
@@ -206,11 +210,24 @@ async fn mtw_task(
         if matches!(event, StationEvent::Stopped) {
             break;
         }
+        measured |= matches!(event, StationEvent::Measuring { .. });
+        if let StationEvent::Disconnected { reason } = &event {
+            if reason.starts_with(drivers::xsens::driver::START_TIMEOUT_REASON) {
+                if let Some(tx) = calibrated.take() {
+                    let _ = tx.send(Err(reason.clone()));
+                }
+                break;
+            }
+            // Before the first session the driver has said once what is wrong with the port.
+            if !measured {
+                continue;
+            }
+        }
         let u = tracker.on_event(&event, monotonic_ns());
         if let Some(s) = u.publish {
             hand_slot.publish(s.hand.t_ns, s);
             if let Some(tx) = calibrated.take() {
-                let _ = tx.send(s.hand.device_id);
+                let _ = tx.send(Ok(s.hand.device_id));
             }
         }
     }
@@ -319,10 +336,19 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
         mtw_tap,
         Arc::clone(&link_stats),
     ));
-    let wait = Duration::from_secs_f64(m.join_timeout_s) + Duration::from_secs(10);
+    // The driver gives up at the start timeout; this bounds a station that measures but never
+    // calibrates (0: keep waiting).
+    let wait = (m.start_timeout_s > 0.0)
+        .then(|| Duration::from_secs_f64(m.start_timeout_s.min(1e6) + m.join_timeout_s + 10.0));
     let hand_id = runtime
-        .block_on(async { tokio::time::timeout(wait, cal_rx).await })
+        .block_on(async {
+            match wait {
+                Some(w) => tokio::time::timeout(w, cal_rx).await,
+                None => Ok(cal_rx.await),
+            }
+        })
         .map_err(|_| {
+            let wait = wait.unwrap_or_default();
             // A missing port is the usual cause: say so, with what to check.
             let why = if std::path::Path::new(&m.port).exists() {
                 String::new()
@@ -338,7 +364,8 @@ pub fn run_handover(loaded: &LoadedConfig, opts: RunOptions) -> Result<RunReport
                 wait.as_secs_f64()
             )
         })?
-        .context("the MTw task ended")?;
+        .context("the MTw task ended")?
+        .map_err(|reason| anyhow::anyhow!("MTw station on {}: {reason}", m.port))?;
     tracing::info!("hand MTw 0x{hand_id:08X} calibrated");
 
     // The Franka Hand.

@@ -91,7 +91,7 @@ pub fn port_help(port: &str, error: &str) -> String {
         "{what}. Check that the device is plugged in and powered, that {port} is its port \
          (`ls -l /dev/serial/by-id/ /dev/ttyUSB*`; Xsens USB devices are FTDI-based, \
          ftdi_sio), that your user may open it (group dialout), or give an emulator's link \
-         (`bridge emulate mti --link PATH`)"
+         (`bridge emulate mti --link PATH`, `bridge emulate mtw --link PATH`)"
     )
 }
 
@@ -416,7 +416,7 @@ async fn supervise<E, F, Fut>(
                 if !explained {
                     let wait = timing.start_timeout.map_or_else(
                         || "retrying until it appears".to_owned(),
-                        |t| format!("retrying for up to {:.0} s", t.as_secs_f64()),
+                        |t| format!("retrying for up to {t:?}"),
                     );
                     tracing::error!("xbus: {}; {wait}", port_help(&port, &e));
                     explained = true;
