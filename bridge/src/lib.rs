@@ -9,6 +9,7 @@ pub mod emulate_cmd;
 pub mod emulate_sensors;
 pub mod error_text;
 pub mod experiment;
+pub mod hand_recording;
 pub mod inspect;
 pub mod model_cmd;
 pub mod plot;
