@@ -83,6 +83,9 @@ pub struct SawyerCore {
     last_timeout_ns: Option<u64>,
     last_step_ns: u64,
     timeout_s: f64,
+    /// `timeout_s` in ns: the silence is compared in integers, so a silence of exactly the
+    /// timeout never holds, whatever the timeout's decimal value.
+    timeout_ns: u64,
     publish_rate_hz: u32,
     speed_ratio: f64,
     last_rx_sequence: Option<u64>,
@@ -108,6 +111,7 @@ impl SawyerCore {
     /// A robot at rest in position hold at `now_ns`, its first publications due at once.
     pub fn new(config: &SawyerCoreConfig, physics: Box<dyn SawyerPhysics>, now_ns: u64) -> Self {
         let q0 = physics.measure().position;
+        let timeout_s = config.command_timeout_s.clamp(0.0, MAX_COMMAND_TIMEOUT_S);
         Self {
             machine: RobotStateMachine::new(config.start_enabled),
             physics,
@@ -115,7 +119,8 @@ impl SawyerCore {
             last_command_ns: None,
             last_timeout_ns: None,
             last_step_ns: now_ns,
-            timeout_s: config.command_timeout_s.clamp(0.0, MAX_COMMAND_TIMEOUT_S),
+            timeout_s,
+            timeout_ns: seconds_to_ns(timeout_s),
             publish_rate_hz: config.publish_rate_hz.clamp(1, MAX_PUBLISH_RATE_HZ),
             speed_ratio: config.speed_ratio.clamp(0.0, 1.0),
             last_rx_sequence: None,
@@ -233,6 +238,7 @@ impl SawyerCore {
             }
             Some(Body::SetCommandTimeout(t)) => {
                 self.timeout_s = t.timeout_s.clamp(0.0, MAX_COMMAND_TIMEOUT_S);
+                self.timeout_ns = seconds_to_ns(self.timeout_s);
                 false
             }
             Some(Body::SetPublishRate(r)) => {
@@ -293,9 +299,15 @@ impl SawyerCore {
         }
     }
 
-    /// When the next publication is due (ns).
+    /// When the next publication is due (ns). While publishing is paused, the periodic
+    /// RobotState is due at the end of the pause, not at a time already passed (a shell that
+    /// sleeps until then would spin); the JointState grid runs on through the pause.
     pub fn poll_timeout(&self) -> u64 {
-        self.next_publish_ns.min(self.next_state_ns)
+        let state = match self.paused_until_ns {
+            Some(until) => self.next_state_ns.max(until),
+            None => self.next_state_ns,
+        };
+        self.next_publish_ns.min(state)
     }
 
     fn next_datagram(&mut self, sent: Timestamp, body: Body) -> Datagram {
@@ -315,7 +327,7 @@ impl SawyerCore {
         let q = self.physics.measure().position;
         let timed_out = self
             .last_command_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) as f64 * 1e-9 > self.timeout_s);
+            .is_some_and(|t| now_ns.saturating_sub(t) > self.timeout_ns);
         if timed_out
             && matches!(
                 self.mode,
@@ -362,6 +374,11 @@ impl SawyerCore {
         };
         self.physics.step(dt, &target);
     }
+}
+
+/// Seconds (finite, in [0, 1]) to whole nanoseconds, rounded.
+fn seconds_to_ns(s: f64) -> u64 {
+    (s * 1e9).round() as u64
 }
 
 /// The controller mode a command asks for; joints not named keep velocity 0 or their angle.
