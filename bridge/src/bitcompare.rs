@@ -127,3 +127,22 @@ impl Comparer<'_> {
         }
     }
 }
+
+/// Reads every message of an MCAP capture in order and hands `(topic, data)` to `each`. A file
+/// cut short (SIGKILL, power loss) still holds every chunk written before the cut: those are
+/// read, and the reason reading stopped is returned (`Some`), for [`ReplayReport::cut_short`].
+/// Errors only when the bytes are not an MCAP file or `each` fails.
+pub fn read_capture(
+    bytes: &[u8],
+    mut each: impl FnMut(&str, &[u8]) -> anyhow::Result<()>,
+) -> anyhow::Result<Option<String>> {
+    use anyhow::Context as _;
+    let stream = mcap::MessageStream::new(bytes).context("not an MCAP file")?;
+    for m in stream {
+        match m {
+            Ok(m) => each(m.channel.topic.as_str(), &m.data)?,
+            Err(e) => return Ok(Some(e.to_string())),
+        }
+    }
+    Ok(None)
+}

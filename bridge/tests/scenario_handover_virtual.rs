@@ -305,4 +305,19 @@ fn the_same_seed_gives_a_byte_identical_capture() {
     assert!(a.len() > 100_000, "{} bytes", a.len());
     assert_eq!(hash(&a), hash(&b));
     assert!(a == b, "the captures differ");
+    // The capture replays bit for bit; cut at 60 % (a run killed mid-file), its completed
+    // chunks replay and the report says the file ends early.
+    let full = bridge::experiment::replay::replay_bytes(&a).expect("replay");
+    println!("{}", full.summary_text());
+    assert!(full.all_match() && full.cut_short.is_none(), "{full:?}");
+    let cut = bridge::experiment::replay::replay_bytes(&a[..a.len() * 6 / 10]).expect("replay");
+    println!("{}", cut.summary_text());
+    assert!(cut.cut_short.is_some(), "{cut:?}");
+    assert!(cut.all_match(), "{cut:?}");
+    assert!(
+        cut.cycles > 0 && cut.cycles < full.cycles,
+        "{} of {} cycles",
+        cut.cycles,
+        full.cycles
+    );
 }

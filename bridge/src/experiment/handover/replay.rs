@@ -15,7 +15,7 @@ use controllers::handover::{
 use controllers::model::Joints;
 use prost::Message;
 
-use crate::bitcompare::{Mismatch, ReplayReport};
+use crate::bitcompare::{Mismatch, ReplayReport, read_capture};
 use crate::capture::pb;
 
 /// The `/handover/cycle` topic.
@@ -87,17 +87,19 @@ impl Compare<'_> {
 pub fn replay_handover_bytes(bytes: &[u8]) -> Result<ReplayReport> {
     let mut info = None;
     let mut cycles = Vec::new();
-    for m in mcap::MessageStream::new(bytes).context("not an MCAP file")? {
-        let m = m.context("reading the capture")?;
-        match m.channel.topic.as_str() {
+    // A file cut short still holds its completed chunks: those are replayed (`cut_short`).
+    let cut_short = read_capture(bytes, |topic, data| {
+        match topic {
             "/run_info" => {
-                info = Some(pb::RunInfo::decode(&m.data[..]).context("decoding RunInfo")?);
+                info = Some(pb::RunInfo::decode(data).context("decoding RunInfo")?);
             }
-            HANDOVER_CYCLE_TOPIC => cycles
-                .push(pb::HandoverCycle::decode(&m.data[..]).context("decoding a HandoverCycle")?),
+            HANDOVER_CYCLE_TOPIC => {
+                cycles.push(pb::HandoverCycle::decode(data).context("decoding a HandoverCycle")?)
+            }
             _ => {}
         }
-    }
+        Ok(())
+    })?;
     let Some(info) = info else {
         bail!("the capture has no /run_info record");
     };
@@ -106,7 +108,14 @@ pub fn replay_handover_bytes(bytes: &[u8]) -> Result<ReplayReport> {
     let Some(params) = config.handover() else {
         bail!("the recorded configuration has no [controller.handover]");
     };
-    replay_handover_cycles(params, &cycles)
+    if cycles.is_empty() {
+        bail!(
+            "the capture has no {HANDOVER_CYCLE_TOPIC} records (was the \"cycles\" channel enabled?)"
+        );
+    }
+    let mut report = replay_handover_cycles(params, &cycles)?;
+    report.cut_short = cut_short;
+    Ok(report)
 }
 
 /// Re-runs a controller with `params` on `cycles` (in order) and compares.

@@ -20,7 +20,7 @@ use controllers::transport::{TransportController, TransportInput, TransportParam
 use prost::Message;
 
 use super::record::signal_values;
-use crate::bitcompare::{Comparer, ReplayReport};
+use crate::bitcompare::{Comparer, ReplayReport, read_capture};
 use crate::capture::pb;
 
 fn joints(field: &str, cycle: u64, v: &[f64]) -> Result<[f64; 7]> {
@@ -44,32 +44,23 @@ pub fn replay_transport_bytes(bytes: &[u8]) -> Result<ReplayReport> {
     let mut info = None;
     let mut cycles = Vec::new();
     let mut signals: HashMap<u64, BTreeMap<String, f64>> = HashMap::new();
-    let stream = mcap::MessageStream::new(bytes).context("not an MCAP file")?;
-    let mut cut_short = None;
-    for m in stream {
-        // A file cut short (SIGKILL, power loss) still holds every chunk written before:
-        // replay those and say where reading stopped.
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                cut_short = Some(e.to_string());
-                break;
-            }
-        };
-        match m.channel.topic.as_str() {
+    // A file cut short still holds its completed chunks: those are replayed (`cut_short`).
+    let cut_short = read_capture(bytes, |topic, data| {
+        match topic {
             "/run_info" => {
-                info = Some(pb::RunInfo::decode(&m.data[..]).context("decoding RunInfo")?);
+                info = Some(pb::RunInfo::decode(data).context("decoding RunInfo")?);
             }
-            "/transport/cycle" => cycles.push(
-                pb::TransportCycle::decode(&m.data[..]).context("decoding a TransportCycle")?,
-            ),
+            "/transport/cycle" => {
+                cycles.push(pb::TransportCycle::decode(data).context("decoding a TransportCycle")?)
+            }
             "/transport/signals" => {
-                let s = pb::Signals::decode(&m.data[..]).context("decoding Signals")?;
+                let s = pb::Signals::decode(data).context("decoding Signals")?;
                 signals.insert(s.monotonic_ns, s.values);
             }
             _ => {}
         }
-    }
+        Ok(())
+    })?;
     let Some(info) = info else {
         bail!("the capture has no /run_info record");
     };
