@@ -13,7 +13,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use bridge::rt::{Waker, latest_value};
+use bridge::rt::{SlotWriter, Waker, latest_value};
 use controllers::model::Joints;
 use controllers::transport::{TransportController, TransportInput, TransportParams};
 use hdrhistogram::Histogram;
@@ -40,9 +40,25 @@ fn sink() -> (UdpSocket, std::net::SocketAddr) {
     (rx, addr)
 }
 
+/// The RT side of one block: `CYCLES` controller steps at 1 kHz, each publishing its command
+/// and calling `signal`; records each cycle's compute time.
+fn rt_cycles(h: &mut Histogram<u64>, w: &mut SlotWriter<[f64; 7]>, mut signal: impl FnMut()) {
+    let p = TransportParams::default();
+    let mut ctl = TransportController::new(p);
+    let mut next = Instant::now() + PERIOD;
+    for k in 0..CYCLES {
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+        next += PERIOD;
+        let t0 = Instant::now();
+        let out = ctl.step(&input(&p, k));
+        w.publish(k as u64, out.dq_command.into());
+        signal();
+        let _ = h.record(t0.elapsed().as_nanos() as u64);
+    }
+}
+
 /// One block with the sender woken through tokio's `Notify`.
 fn block_notify(rt: &tokio::runtime::Runtime, h: &mut Histogram<u64>) {
-    let p = TransportParams::default();
     let (mut w, mut r) = latest_value::<[f64; 7]>();
     let notify = Arc::new(tokio::sync::Notify::new());
     let done = Arc::new(AtomicBool::new(false));
@@ -61,17 +77,7 @@ fn block_notify(rt: &tokio::runtime::Runtime, h: &mut Histogram<u64>) {
             }
         })
     };
-    let mut ctl = TransportController::new(p);
-    let mut next = Instant::now() + PERIOD;
-    for k in 0..CYCLES {
-        std::thread::sleep(next.saturating_duration_since(Instant::now()));
-        next += PERIOD;
-        let t0 = Instant::now();
-        let out = ctl.step(&input(&p, k));
-        w.publish(k as u64, out.dq_command.into());
-        notify.notify_one();
-        let _ = h.record(t0.elapsed().as_nanos() as u64);
-    }
+    rt_cycles(h, &mut w, || notify.notify_one());
     done.store(true, Ordering::Relaxed);
     notify.notify_one();
     let _ = rt.block_on(task);
@@ -79,7 +85,6 @@ fn block_notify(rt: &tokio::runtime::Runtime, h: &mut Histogram<u64>) {
 
 /// One block with the sender parked and woken by `bridge::rt::Waker`.
 fn block_waker(h: &mut Histogram<u64>) {
-    let p = TransportParams::default();
     let (mut w, mut r) = latest_value::<[f64; 7]>();
     let done = Arc::new(AtomicBool::new(false));
     let (_rx, to) = sink();
@@ -95,17 +100,7 @@ fn block_waker(h: &mut Histogram<u64>) {
         })
     };
     let waker = Waker::new(sender.thread().clone());
-    let mut ctl = TransportController::new(p);
-    let mut next = Instant::now() + PERIOD;
-    for k in 0..CYCLES {
-        std::thread::sleep(next.saturating_duration_since(Instant::now()));
-        next += PERIOD;
-        let t0 = Instant::now();
-        let out = ctl.step(&input(&p, k));
-        w.publish(k as u64, out.dq_command.into());
-        waker.wake();
-        let _ = h.record(t0.elapsed().as_nanos() as u64);
-    }
+    rt_cycles(h, &mut w, || waker.wake());
     done.store(true, Ordering::Relaxed);
     waker.wake();
     let _ = sender.join();
