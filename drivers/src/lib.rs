@@ -7,6 +7,7 @@ pub mod franka;
 pub mod link;
 pub mod netft;
 pub mod netft_can;
+pub mod realtime;
 pub mod sawyer;
 pub mod tap;
 pub mod xsens;

@@ -91,6 +91,10 @@ pub struct EmulatorConfig {
     /// Keep the first N commands the robot accepted ([`EmulatorStats::received`]); 0 keeps none.
     /// The space is reserved when the emulator binds, so recording never allocates at 1 kHz.
     pub record_commands: usize,
+    /// `SCHED_FIFO` priority of the 1 kHz robot thread (default
+    /// [`crate::realtime::EMULATOR_TICK_PRIORITY`]; `None`: the normal scheduler). A refusal is
+    /// logged and kept in [`EmulatorStats::tick_priority`].
+    pub tick_priority: Option<i32>,
 }
 
 impl std::fmt::Debug for EmulatorConfig {
@@ -118,6 +122,7 @@ impl Default for EmulatorConfig {
             gripper: None,
             connect_timeout: Duration::from_secs(5),
             record_commands: 0,
+            tick_priority: Some(crate::realtime::EMULATOR_TICK_PRIORITY),
         }
     }
 }
@@ -166,6 +171,9 @@ pub struct EmulatorStats {
     /// The commands the robot accepted for their cycle, in order, across connections (the
     /// first [`EmulatorConfig::record_commands`]).
     pub received: Mutex<Vec<ReceivedCommand>>,
+    /// How the 1 kHz robot thread is scheduled, set when a connection starts it:
+    /// `SCHED_FIFO N`, `normal scheduler (not asked)` or why the OS refused.
+    pub tick_priority: Mutex<Option<String>>,
 }
 
 /// One command that answered the state sent last, as the robot received it (before its own
@@ -611,9 +619,27 @@ async fn serve_connection(
         // Makes the kernel timestamp every datagram from now on (the first call may say ENOENT).
         let _ = last_receive_timestamp_ns(&udp);
     }
+    let tick_priority = config.tick_priority;
     let rt = std::thread::Builder::new()
         .name("franka-emu-1khz".into())
-        .spawn(move || rt_loop(core, udp, faults, rt_rx, rt_tx, rt_stats, record_commands))?;
+        .spawn(move || {
+            let how = match tick_priority {
+                None => "normal scheduler (not asked)".to_owned(),
+                Some(p) => match crate::realtime::try_fifo(p) {
+                    Ok(()) => format!("SCHED_FIFO {p}"),
+                    Err(why) => {
+                        tracing::warn!(
+                            "franka emulator: {why}: the emulated robot's clock shares the host's scheduler"
+                        );
+                        format!("normal scheduler ({why})")
+                    }
+                },
+            };
+            if let Ok(mut p) = rt_stats.tick_priority.lock() {
+                *p = Some(how);
+            }
+            rt_loop(core, udp, faults, rt_rx, rt_tx, rt_stats, record_commands)
+        })?;
 
     let result: Result<(), ConnectionEnd> = loop {
         tokio::select! {

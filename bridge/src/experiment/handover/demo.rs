@@ -342,6 +342,9 @@ pub struct HandoverDemoReport {
     pub wires: std::collections::BTreeMap<String, drivers::link::LinkStats>,
     /// The recording that turned the operator's hand, if one did.
     pub hand_recording: Option<crate::hand_recording::HandRecordingReport>,
+    /// How the emulated robot's 1 kHz thread was scheduled (wall clock: `SCHED_FIFO N` or why
+    /// the OS refused; virtual clock: "virtual clock").
+    pub robot_tick: String,
 }
 
 impl HandoverDemoReport {
@@ -378,6 +381,12 @@ impl HandoverDemoReport {
         ));
         if let Some(h) = &self.hand_recording {
             s.push_str(&h.line());
+        }
+        if self.clock != "virtual" {
+            s.push_str(&format!(
+                "  emulated robot's 1 kHz thread: {}\n",
+                self.robot_tick
+            ));
         }
         for p in &self.plots {
             s.push_str(&format!("  figure: {}\n", p.display()));
@@ -1033,6 +1042,14 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
         .join()
         .map_err(|_| anyhow::anyhow!("the run thread panicked"))??;
     let reflexes = emu.franka.stats.reflexes.load(Ordering::Relaxed);
+    let robot_tick = emu
+        .franka
+        .stats
+        .tick_priority
+        .lock()
+        .ok()
+        .and_then(|p| p.clone())
+        .unwrap_or_else(|| "not started (no connection)".into());
     let garbage_sent = emu.station.garbage_sent();
     let (trace, events) = {
         let g = emu.world.lock();
@@ -1074,6 +1091,7 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
         speed: 0.0,
         wires: std::collections::BTreeMap::new(),
         hand_recording: opts.hand_recording.as_ref().map(|r| r.report(&trace)),
+        robot_tick,
     })
 }
 
@@ -1146,5 +1164,6 @@ fn handover_virtual(
         speed: run.virtual_s / run.wall_s.max(1e-9),
         wires: run.wires,
         hand_recording: opts.hand_recording.as_ref().map(|r| r.report(&run.trace)),
+        robot_tick: "virtual clock".into(),
     })
 }
