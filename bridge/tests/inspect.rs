@@ -1,6 +1,7 @@
 //! `bridge inspect`: a closed-loop transport capture made against in-process emulators is
 //! summarised with the right counts, rates, timing, the end-of-run safety event and the run
-//! information; a truncated copy is still read up to the damage.
+//! information; a truncated copy is still read up to the damage. The wall-clock capture's rate
+//! window is wide (this host's scheduler); a virtual-time capture's rate and gap are exact.
 
 mod common;
 
@@ -113,5 +114,58 @@ fn inspect_lists_channels_timing_safety_events_and_run_info() {
         .unwrap()
         .code();
     assert_eq!(code, Some(2));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The same figures on a virtual-time capture are exact: the lock-step harness steps the 20 ms
+/// loop on virtual time, so every cycle is logged exactly one period after the one before.
+#[test]
+fn inspect_of_a_virtual_capture_gives_the_exact_rates() {
+    use bridge::experiment::transport::demo::{DemoOptions, transport};
+    use bridge::experiment::transport::lockstep::VirtualTransportOptions;
+    let dir = std::env::temp_dir().join(format!("bridge-inspect-vt-{}", std::process::id()));
+    let r = transport(&DemoOptions {
+        experiment: 1,
+        seconds: Some(40.0),
+        out: dir.clone(),
+        handle_signals: false,
+        virtual_time: Some(VirtualTransportOptions::default()),
+        ..DemoOptions::default()
+    })
+    .expect("the virtual run");
+    println!("{}", r.table());
+    assert!(
+        r.stop_reason.ends_with("(operator_stop)"),
+        "the planned stop after the let-go: {}",
+        r.stop_reason
+    );
+    let report = inspect_file(&r.capture).unwrap();
+    println!("{}", report.text());
+    assert_eq!(report.read_error, None);
+    let info = report.run_info.as_ref().expect("run info");
+    assert_eq!(info.clock, "virtual");
+    let cycles = report
+        .channels
+        .iter()
+        .find(|c| c.topic == "/transport/cycle")
+        .expect("cycles");
+    let timing = report.timing.as_ref().expect("a /timing record");
+    // Every cycle the loop ran is in the capture (the controller's own, plus the stop ramp's).
+    assert_eq!(cycles.messages, timing.cycles);
+    assert!(cycles.messages > r.figures.cycles);
+    // (n − 1) periods of exactly 20 ms between the first and the last record.
+    assert!(
+        (cycles.rate_hz - 50.0).abs() < 1e-9,
+        "rate {} Hz",
+        cycles.rate_hz
+    );
+    assert!(
+        (cycles.largest_gap_ms - 20.0).abs() < 1e-9,
+        "gap {} ms",
+        cycles.largest_gap_ms
+    );
+    assert_eq!(report.missing_cycles, 0);
+    assert_eq!(timing.capture_drops, 0);
+    assert_eq!(timing.deadline_misses, 0);
     let _ = std::fs::remove_dir_all(&dir);
 }
