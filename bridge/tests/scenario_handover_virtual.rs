@@ -143,6 +143,34 @@ fn five_percent_fci_loss_under_the_shipped_budget_stops_at_the_first_three_lost_
                 c.last().unwrap().finish,
                 "the motion is finished after damping"
             );
+            // The damping ends exactly by the supervisor's rule (the check a wall-clock run
+            // loosens to "at rest or timed out"): the finish is sent on the first cycle whose
+            // measured |q̇| is below `stop_velocity_rad_s` on every joint, before the timeout,
+            // and that is the last cycle.
+            let cfg = loaded().config;
+            let franka = &cfg.safety.franka;
+            let at_rest = |x: &bridge::capture::pb::HandoverCycle| {
+                x.dq.iter().all(|v| v.abs() < franka.stop_velocity_rad_s)
+            };
+            let first_rest = i + c[i..]
+                .iter()
+                .position(at_rest)
+                .expect("the joints come to rest");
+            assert_eq!(
+                first_rest,
+                c.len() - 1,
+                "finished on the first cycle at rest"
+            );
+            assert!(c[i..first_rest].iter().all(|x| !x.finish));
+            let damping_s = (c[first_rest].monotonic_ns - c[i].monotonic_ns) as f64 / 1e9;
+            println!(
+                "damped to rest in {damping_s:.3} s ({} cycles)",
+                first_rest - i
+            );
+            assert!(
+                damping_s < franka.stop_timeout_s,
+                "{damping_s} s: timed out"
+            );
         }
         None => {
             // No three in a row within the run: the handover completes.
