@@ -11,12 +11,14 @@ mod out_dir;
 
 use out_dir::OutDir;
 
-use bridge::demo_handover::{
+use bridge::experiment::handover::demo::{
     ClockChoice, HANDOVER_CONFIG, HandoverDemoOptions, HandoverDemoReport, HandoverFault, handover,
     handover_world_config,
 };
+use bridge::experiment::handover::lockstep::{
+    VirtualFault, VirtualHandoverOptions, run_virtual_handover,
+};
 use bridge::safety::StopReason;
-use bridge::vt::handover::{VirtualFault, VirtualHandoverOptions, run_virtual_handover};
 
 fn demo(name: &str, opts: HandoverDemoOptions) -> (HandoverDemoReport, OutDir) {
     let dir = OutDir::new(&format!("bridge-vt-handover-{name}"));
@@ -87,7 +89,7 @@ fn four_objects_from_10_g_to_1_5_kg_are_handed_over_placed_and_returned() {
     assert_eq!(info.clock, "virtual");
     let inspect = bridge::inspect::inspect_file(&r.capture).unwrap();
     println!("{inspect:?}");
-    let replay = bridge::replay::replay_file(&r.capture).unwrap();
+    let replay = bridge::experiment::replay::replay_file(&r.capture).unwrap();
     println!("{}", replay.summary_text());
     assert!(replay.all_match(), "{}", replay.summary_text());
     for o in &f.objects {
@@ -140,6 +142,34 @@ fn five_percent_fci_loss_under_the_shipped_budget_stops_at_the_first_three_lost_
             assert!(
                 c.last().unwrap().finish,
                 "the motion is finished after damping"
+            );
+            // The damping ends exactly by the supervisor's rule (the check a wall-clock run
+            // loosens to "at rest or timed out"): the finish is sent on the first cycle whose
+            // measured |q̇| is below `stop_velocity_rad_s` on every joint, before the timeout,
+            // and that is the last cycle.
+            let cfg = loaded().config;
+            let franka = &cfg.safety.franka;
+            let at_rest = |x: &bridge::capture::pb::HandoverCycle| {
+                x.dq.iter().all(|v| v.abs() < franka.stop_velocity_rad_s)
+            };
+            let first_rest = i + c[i..]
+                .iter()
+                .position(at_rest)
+                .expect("the joints come to rest");
+            assert_eq!(
+                first_rest,
+                c.len() - 1,
+                "finished on the first cycle at rest"
+            );
+            assert!(c[i..first_rest].iter().all(|x| !x.finish));
+            let damping_s = (c[first_rest].monotonic_ns - c[i].monotonic_ns) as f64 / 1e9;
+            println!(
+                "damped to rest in {damping_s:.3} s ({} cycles)",
+                first_rest - i
+            );
+            assert!(
+                damping_s < franka.stop_timeout_s,
+                "{damping_s} s: timed out"
             );
         }
         None => {
@@ -303,4 +333,19 @@ fn the_same_seed_gives_a_byte_identical_capture() {
     assert!(a.len() > 100_000, "{} bytes", a.len());
     assert_eq!(hash(&a), hash(&b));
     assert!(a == b, "the captures differ");
+    // The capture replays bit for bit; cut at 60 % (a run killed mid-file), its completed
+    // chunks replay and the report says the file ends early.
+    let full = bridge::experiment::replay::replay_bytes(&a).expect("replay");
+    println!("{}", full.summary_text());
+    assert!(full.all_match() && full.cut_short.is_none(), "{full:?}");
+    let cut = bridge::experiment::replay::replay_bytes(&a[..a.len() * 6 / 10]).expect("replay");
+    println!("{}", cut.summary_text());
+    assert!(cut.cut_short.is_some(), "{cut:?}");
+    assert!(cut.all_match(), "{cut:?}");
+    assert!(
+        cut.cycles > 0 && cut.cycles < full.cycles,
+        "{} of {} cycles",
+        cut.cycles,
+        full.cycles
+    );
 }

@@ -31,14 +31,15 @@ use protocol::netft::tcp::CalInfoReply;
 use protocol::sawyer::{self, JointCommand, Mode, datagram::Body};
 use serde::{Deserialize, Serialize};
 
-use super::{HostStall, START_NS, WALL_AT_ZERO_NS, stalled_until, wake_at};
 use crate::capture::{Capture, CaptureOptions, pb, wall_time};
 use crate::config::{Config, LoadedConfig, NetFtTransport};
+use crate::experiment::lockstep::{HostStall, START_NS, WALL_AT_ZERO_NS, stalled_until, wake_at};
+use crate::experiment::record::RecorderOptions;
+use crate::experiment::runtime::RunReport;
+use crate::experiment::transport::cycle::{CycleInputs, RobotSample, TransportLoop, WrenchSample};
+use crate::experiment::transport::record::TransportRecorder;
 use crate::rt::{Stamped, Wake};
-use crate::run::RunReport;
-use crate::run::cycle::{CycleInputs, RobotSample, TransportLoop, WrenchSample};
-use crate::run::record::{RecorderOptions, TransportRecorder};
-use crate::safety::{RobotFlags, SafetyLimits, Supervisor};
+use crate::safety::sawyer::{RobotFlags, SawyerLimits, SawyerSupervisor};
 
 const MS: u64 = 1_000_000;
 /// The world's physics tick (ns).
@@ -176,12 +177,8 @@ pub fn run(
 ) -> Result<TransportRunResult> {
     let begin = std::time::Instant::now();
     let cfg: &Config = &loaded.config;
-    let Some(s) = cfg.sawyer() else {
-        bail!("the configuration has no [robot.sawyer]");
-    };
-    let Some(n) = &cfg.sensors.netft else {
-        bail!("the configuration has no [sensors.netft]");
-    };
+    let setup = cfg.transport_setup().map_err(anyhow::Error::msg)?;
+    let (s, n) = (setup.sawyer, setup.netft);
     if n.transport != NetFtTransport::Udp {
         bail!("the virtual clock runs the Net F/T over RDT (UDP) only");
     }
@@ -243,10 +240,10 @@ pub fn run(
     let mut sawyer_session = SawyerSession::new(client_defaults.stale_after.as_nanos() as u64);
     let mut netft_slot: Stamped<WrenchSample> = Stamped::default();
     let mut robot_slot: Stamped<RobotSample> = Stamped::default();
-    let limits = SafetyLimits::from_config(&cfg.safety, period_ns);
+    let limits = SawyerLimits::from_config(&cfg.safety, period_ns);
     let mut lp = TransportLoop::new(
-        TransportController::new(*cfg.transport()),
-        Supervisor::new(limits),
+        TransportController::new(*setup.params),
+        SawyerSupervisor::new(limits),
         period_ns,
         None,
     );
@@ -271,8 +268,10 @@ pub fn run(
         },
         &run_info,
     )?;
-    let (netft_tap, netft_tap_r) = drivers::tap::wire_tap("netft", crate::run::TAP_BYTES);
-    let (sawyer_tap, sawyer_tap_r) = drivers::tap::wire_tap("sawyer", crate::run::TAP_BYTES);
+    let (netft_tap, netft_tap_r) =
+        drivers::tap::wire_tap("netft", crate::experiment::runtime::TAP_BYTES);
+    let (sawyer_tap, sawyer_tap_r) =
+        drivers::tap::wire_tap("sawyer", crate::experiment::runtime::TAP_BYTES);
     let mut recorder = TransportRecorder::new(
         capture,
         RecorderOptions {
@@ -467,7 +466,10 @@ pub fn run(
                 netft_slot = Stamped {
                     t_ns: sample.mono_ns,
                     seq: netft_slot.seq + 1,
-                    value: crate::run::wrench_sample(&sample.wrench, sample.status),
+                    value: crate::experiment::transport::wrench_sample(
+                        &sample.wrench,
+                        sample.status,
+                    ),
                 };
             }
         }

@@ -8,9 +8,12 @@
 //! (computed from the capture's `/handover/cycle` and the world's ground truth).
 //!
 //! With [`ClockChoice::Virtual`] (`--clock virtual`) the same scenario runs in lock-step
-//! virtual time instead ([`crate::vt::handover`]): the device cores, seeded virtual wires and the
+//! virtual time instead ([`crate::experiment::handover::lockstep`]): the device cores, seeded virtual wires and the
 //! bridge's sessions and cycle core on one thread, as fast as the CPU allows, one seed giving one
 //! byte-identical capture; the outcomes are computed the same way from that capture.
+//!
+//! With [`HandoverDemoOptions::hand_recording`] (`--hand-recording REC.mcap`) the operator's
+//! hand turns as a recorded MTw did ([`crate::hand_recording`]), on either clock.
 //!
 //! [`start_handover_emulators`] is shared with `bridge emulate all`.
 
@@ -34,12 +37,12 @@ use serde::Serialize;
 
 use crate::capture::pb;
 use crate::config::{Config, LoadedConfig, RobotConfig};
-use crate::demo::{Outcome, PlotHook};
-use crate::run::{RunOptions, RunReport};
+use crate::experiment::runtime::{RunOptions, RunReport};
+use crate::experiment::scenario::{Outcome, PlotHook, outcome_rows};
 use crate::safety::StopReason;
 
 /// The handover configuration (`configs/handover-panda-emulated.toml`).
-pub const HANDOVER_CONFIG: &str = include_str!("../../configs/handover-panda-emulated.toml");
+pub const HANDOVER_CONFIG: &str = include_str!("../../../../configs/handover-panda-emulated.toml");
 
 /// A fault to inject during the handover demo.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,7 +75,7 @@ pub enum HandoverFault {
     },
 }
 
-pub use crate::vt::ClockChoice;
+pub use crate::experiment::lockstep::ClockChoice;
 
 /// Options of `bridge demo handover`.
 #[derive(Debug, Clone)]
@@ -104,8 +107,11 @@ pub struct HandoverDemoOptions {
     /// The clock (wall clock by default).
     pub clock: ClockChoice,
     /// The virtual wires (virtual clock only; default: loopback-like, see
-    /// [`crate::vt::handover::HandoverLinks`]).
-    pub links: Option<crate::vt::handover::HandoverLinks>,
+    /// [`crate::experiment::handover::lockstep::HandoverLinks`]).
+    pub links: Option<crate::experiment::handover::lockstep::HandoverLinks>,
+    /// A recorded hand orientation the operator replays (`--hand-recording`; see
+    /// [`crate::hand_recording`]); none: the scripted turns.
+    pub hand_recording: Option<Arc<crate::hand_recording::HandRecording>>,
 }
 
 impl Default for HandoverDemoOptions {
@@ -125,6 +131,7 @@ impl Default for HandoverDemoOptions {
             plot: None,
             clock: ClockChoice::Wall,
             links: None,
+            hand_recording: None,
         }
     }
 }
@@ -159,9 +166,8 @@ pub fn start_handover_emulators(
     faults: FaultConfig,
     ephemeral: bool,
 ) -> Result<HandoverEmulators> {
-    let (Some(f), Some(m)) = (cfg.franka(), &cfg.sensors.mtw) else {
-        bail!("the configuration has no [robot.franka] and [sensors.mtw]");
-    };
+    let setup = cfg.handover_setup().map_err(anyhow::Error::msg)?;
+    let (f, m) = (setup.franka, setup.mtw);
     let world = SharedHandoverWorld::new(world_cfg);
     let (bind, port, hand_port) = if ephemeral {
         (std::net::Ipv4Addr::LOCALHOST.into(), 0, 0)
@@ -334,6 +340,11 @@ pub struct HandoverDemoReport {
     pub speed: f64,
     /// The wires' counters (virtual clock only).
     pub wires: std::collections::BTreeMap<String, drivers::link::LinkStats>,
+    /// The recording that turned the operator's hand, if one did.
+    pub hand_recording: Option<crate::hand_recording::HandRecordingReport>,
+    /// How the emulated robot's 1 kHz thread was scheduled (wall clock: `SCHED_FIFO N` or why
+    /// the OS refused; virtual clock: "virtual clock").
+    pub robot_tick: String,
 }
 
 impl HandoverDemoReport {
@@ -348,7 +359,7 @@ impl HandoverDemoReport {
             "paper A handover — {}\n",
             if self.passed() { "PASS" } else { "FAIL" }
         );
-        s.push_str(&crate::demo::outcome_rows(&self.outcomes, [30, 24, 16]));
+        s.push_str(&outcome_rows(&self.outcomes, [30, 24, 16]));
         if self.clock == "virtual" {
             s.push_str(&format!(
                 "  virtual clock: {:.1} s simulated in {:.2} s wall ({:.1}× real time)\n",
@@ -368,6 +379,15 @@ impl HandoverDemoReport {
             self.capture.display(),
             self.truth_csv.display()
         ));
+        if let Some(h) = &self.hand_recording {
+            s.push_str(&h.line());
+        }
+        if self.clock != "virtual" {
+            s.push_str(&format!(
+                "  emulated robot's 1 kHz thread: {}\n",
+                self.robot_tick
+            ));
+        }
         for p in &self.plots {
             s.push_str(&format!("  figure: {}\n", p.display()));
         }
@@ -824,10 +844,16 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
         bail!("--seconds must be at least 5, got {}", opts.seconds);
     }
     let mut loaded = load_config(opts)?;
-    let Some(params) = loaded.config.handover().cloned() else {
-        bail!("the configuration has no [controller.handover]");
-    };
-    let world_cfg = handover_world_config(&params, opts.objects, opts.seed)?;
+    let params = loaded
+        .config
+        .handover_setup()
+        .map_err(anyhow::Error::msg)?
+        .params
+        .clone();
+    let mut world_cfg = handover_world_config(&params, opts.objects, opts.seed)?;
+    if let Some(r) = &opts.hand_recording {
+        world_cfg = r.drive(world_cfg);
+    }
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
     if opts.clock == ClockChoice::Virtual {
@@ -926,7 +952,10 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
     };
     let runner = std::thread::Builder::new()
         .name("demo-run".into())
-        .spawn(move || crate::run::run(&loaded, run_opts))
+        .spawn(move || {
+            let setup = loaded.config.handover_setup().map_err(anyhow::Error::msg)?;
+            super::run_handover(&loaded, setup, run_opts)
+        })
         .context("spawning the run")?;
 
     let begin = Instant::now();
@@ -1013,6 +1042,14 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
         .join()
         .map_err(|_| anyhow::anyhow!("the run thread panicked"))??;
     let reflexes = emu.franka.stats.reflexes.load(Ordering::Relaxed);
+    let robot_tick = emu
+        .franka
+        .stats
+        .tick_priority
+        .lock()
+        .ok()
+        .and_then(|p| p.clone())
+        .unwrap_or_else(|| "not started (no connection)".into());
     let garbage_sent = emu.station.garbage_sent();
     let (trace, events) = {
         let g = emu.world.lock();
@@ -1053,12 +1090,14 @@ pub fn handover(opts: &HandoverDemoOptions) -> Result<HandoverDemoReport> {
         harness_wall_s: 0.0,
         speed: 0.0,
         wires: std::collections::BTreeMap::new(),
+        hand_recording: opts.hand_recording.as_ref().map(|r| r.report(&trace)),
+        robot_tick,
     })
 }
 
 /// The demo's fault in virtual time.
-fn virtual_fault(f: HandoverFault) -> crate::vt::handover::VirtualFault {
-    use crate::vt::handover::VirtualFault as V;
+fn virtual_fault(f: HandoverFault) -> crate::experiment::handover::lockstep::VirtualFault {
+    use crate::experiment::handover::lockstep::VirtualFault as V;
     match f {
         HandoverFault::PacketLoss(p) => V::StateLoss(p),
         HandoverFault::CommandStall { after_ms, stall_ms } => {
@@ -1079,8 +1118,8 @@ fn handover_virtual(
     // Wall time of the whole demo, for the speed figure only (not on the virtual path).
     let wall = Instant::now();
     let capture = opts.out.join("handover.mcap");
-    let run =
-        crate::vt::handover::run_virtual_handover(&crate::vt::handover::VirtualHandoverOptions {
+    let run = crate::experiment::handover::lockstep::run_virtual_handover(
+        &crate::experiment::handover::lockstep::VirtualHandoverOptions {
             loaded,
             world: world_cfg.clone(),
             seed: opts.seed,
@@ -1090,7 +1129,8 @@ fn handover_virtual(
             fault: opts.fault.map(virtual_fault),
             recover_for_s: None,
             progress: opts.progress,
-        })?;
+        },
+    )?;
     let truth_csv = opts.out.join("handover-world.csv");
     write_truth_csv(&truth_csv, &run.trace)?;
     let cycles = read_cycles(&run.report.capture_path)?;
@@ -1123,5 +1163,7 @@ fn handover_virtual(
         harness_wall_s: run.wall_s,
         speed: run.virtual_s / run.wall_s.max(1e-9),
         wires: run.wires,
+        hand_recording: opts.hand_recording.as_ref().map(|r| r.report(&run.trace)),
+        robot_tick: "virtual clock".into(),
     })
 }
