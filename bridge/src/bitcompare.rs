@@ -122,6 +122,14 @@ impl Comparer<'_> {
     }
 
     pub(crate) fn slice(&mut self, name: &str, recorded: &[f64], replayed: &[f64]) {
+        if recorded.len() != replayed.len() {
+            self.value(
+                || format!("{name}.len"),
+                recorded.len() as f64,
+                replayed.len() as f64,
+            );
+            return;
+        }
         for (i, (r, p)) in recorded.iter().zip(replayed).enumerate() {
             self.value(|| format!("{name}[{i}]"), *r, *p);
         }

@@ -9,7 +9,8 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use anyhow::Result;
-use controllers::handover::{GripperRequest, GripperResult, Phase};
+use controllers::handover::{GripperFeedback, GripperRequest, GripperResult, HandoverInput, Phase};
+use controllers::model::Joints;
 
 use super::cycle::{FRANKA_PERIOD_NS, HandoverRecord};
 use crate::capture::{Capture, ChannelId, foxglove, pb, wall_time};
@@ -120,6 +121,44 @@ pub fn cycle_message(r: &HandoverRecord) -> pb::HandoverCycle {
         sent_torque: v(&r.sent),
         finish: r.finish,
         supervisor: mode_name(&r.mode).to_owned(),
+    }
+}
+
+/// The controller input of a recorded `/handover/cycle` (the inverse of [`cycle_message`] for
+/// it; `bridge replay` re-runs the controller on it).
+pub fn controller_input(c: &pb::HandoverCycle) -> Result<HandoverInput> {
+    let euler = <[f64; 3]>::try_from(c.imu_euler.as_slice()).map_err(|_| {
+        anyhow::anyhow!(
+            "cycle {}: imu_euler has {} values, not 3",
+            c.cycle,
+            c.imu_euler.len()
+        )
+    })?;
+    Ok(HandoverInput {
+        dt: c.dt,
+        q: joints("q", c.cycle, &c.q)?,
+        dq: joints("dq", c.cycle, &c.dq)?,
+        imu_euler: euler.into(),
+        imu_age: c.imu_age_s,
+        hand_position: None,
+        gripper: GripperFeedback {
+            seq: c.gripper_feedback_seq,
+            result: gripper_result(&c.gripper_result),
+        },
+    })
+}
+
+fn joints(name: &str, cycle: u64, v: &[f64]) -> Result<Joints> {
+    let a = <[f64; 7]>::try_from(v)
+        .map_err(|_| anyhow::anyhow!("cycle {cycle}: {name} has {} values, not 7", v.len()))?;
+    Ok(Joints::from(a))
+}
+
+fn gripper_result(name: &str) -> GripperResult {
+    match name {
+        "success" => GripperResult::Success,
+        "failure" => GripperResult::Failure,
+        _ => GripperResult::Pending,
     }
 }
 

@@ -9,13 +9,11 @@
 //! actually sent is the supervisor's (rate-limited, or damping after a stop) and is not compared.
 
 use anyhow::{Context, Result, bail};
-use controllers::handover::{
-    GripperFeedback, GripperResult, HandoverController, HandoverInput, HandoverParams,
-};
-use controllers::model::Joints;
+use controllers::handover::{HandoverController, HandoverParams};
 use prost::Message;
 
-use crate::bitcompare::{Mismatch, ReplayReport, read_capture};
+use super::record::controller_input;
+use crate::bitcompare::{Comparer, ReplayReport, read_capture};
 use crate::capture::pb;
 
 /// The `/handover/cycle` topic.
@@ -30,57 +28,6 @@ pub fn is_handover_capture(bytes: &[u8]) -> bool {
         .take_while(Result::is_ok)
         .flatten()
         .any(|m| m.channel.topic == HANDOVER_CYCLE_TOPIC)
-}
-
-fn joints(name: &str, cycle: u64, v: &[f64]) -> Result<Joints> {
-    let a = <[f64; 7]>::try_from(v)
-        .map_err(|_| anyhow::anyhow!("cycle {cycle}: {name} has {} values, not 7", v.len()))?;
-    Ok(Joints::from(a))
-}
-
-fn gripper_result(name: &str) -> GripperResult {
-    match name {
-        "success" => GripperResult::Success,
-        "failure" => GripperResult::Failure,
-        _ => GripperResult::Pending,
-    }
-}
-
-struct Compare<'a> {
-    report: &'a mut ReplayReport,
-    cycle: u64,
-    differs: bool,
-}
-
-impl Compare<'_> {
-    fn value(&mut self, field: impl FnOnce() -> String, recorded: f64, replayed: f64) {
-        self.report.values_compared += 1;
-        if recorded.to_bits() != replayed.to_bits() {
-            self.differs = true;
-            if self.report.first_mismatch.is_none() {
-                self.report.first_mismatch = Some(Mismatch {
-                    cycle: self.cycle,
-                    field: field(),
-                    recorded,
-                    replayed,
-                });
-            }
-        }
-    }
-
-    fn slice(&mut self, name: &str, recorded: &[f64], replayed: &[f64]) {
-        if recorded.len() != replayed.len() {
-            self.value(
-                || format!("{name}.len"),
-                recorded.len() as f64,
-                replayed.len() as f64,
-            );
-            return;
-        }
-        for (i, (r, p)) in recorded.iter().zip(replayed).enumerate() {
-            self.value(|| format!("{name}[{i}]"), *r, *p);
-        }
-    }
 }
 
 /// Replays the handover capture in `bytes`; the parameters come from its RunInfo.
@@ -137,28 +84,10 @@ pub fn replay_handover_cycles(
         if !c.controller_ran {
             continue;
         }
-        let euler = <[f64; 3]>::try_from(c.imu_euler.as_slice()).map_err(|_| {
-            anyhow::anyhow!(
-                "cycle {}: imu_euler has {} values, not 3",
-                c.cycle,
-                c.imu_euler.len()
-            )
-        })?;
-        let out = controller.step(&HandoverInput {
-            dt: c.dt,
-            q: joints("q", c.cycle, &c.q)?,
-            dq: joints("dq", c.cycle, &c.dq)?,
-            imu_euler: euler.into(),
-            imu_age: c.imu_age_s,
-            hand_position: None,
-            gripper: GripperFeedback {
-                seq: c.gripper_feedback_seq,
-                result: gripper_result(&c.gripper_result),
-            },
-        });
+        let out = controller.step(&controller_input(c)?);
         report.compared += 1;
         let d = &out.diagnostics;
-        let mut cmp = Compare {
+        let mut cmp = Comparer {
             report: &mut report,
             cycle: c.cycle,
             differs: false,

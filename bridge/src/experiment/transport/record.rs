@@ -10,7 +10,8 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use anyhow::Result;
-use controllers::transport::TransportDiagnostics;
+use controllers::model::Joints;
+use controllers::transport::{TransportDiagnostics, TransportInput};
 use drivers::tap::TapReader;
 
 use super::cycle::CycleRecord;
@@ -37,6 +38,67 @@ fn mode_name(m: &SawyerMode) -> &'static str {
         SawyerMode::Ramping { .. } => "ramping",
         SawyerMode::Stopped { .. } => "stopped",
     }
+}
+
+/// The codec between a cycle and the capture's `/transport/cycle` record: [`cycle_message`]
+/// writes it (the recorder), [`controller_input`] and [`recorded_commands`] read back what the
+/// controller saw and gave (`bridge replay`).
+pub fn cycle_message(r: &CycleRecord) -> pb::TransportCycle {
+    pb::TransportCycle {
+        monotonic_ns: r.now_ns,
+        cycle: r.cycle,
+        deadline_ns: r.deadline_ns,
+        lateness_ns: r.lateness_ns,
+        compute_ns: r.compute_ns,
+        dt: r.dt,
+        q: r.q.to_vec(),
+        dq: r.dq.to_vec(),
+        wrench: r.wrench.to_vec(),
+        netft_age_ns: r.netft_age_ns,
+        robot_age_ns: r.robot_age_ns,
+        netft_seq: r.netft_seq,
+        robot_seq: r.robot_seq,
+        controller_ran: r.output.is_some(),
+        dq_command: r
+            .output
+            .map(|o| o.dq_command.iter().copied().collect())
+            .unwrap_or_default(),
+        ddq_command: r
+            .output
+            .map(|o| o.ddq_command.iter().copied().collect())
+            .unwrap_or_default(),
+        sent_command: r.sent.map(|c| c.to_vec()).unwrap_or_default(),
+        supervisor: mode_name(&r.mode).to_owned(),
+    }
+}
+
+fn joints<const N: usize>(field: &str, cycle: u64, v: &[f64]) -> Result<[f64; N]> {
+    <[f64; N]>::try_from(v)
+        .map_err(|_| anyhow::anyhow!("cycle {cycle}: {field} has {} values, not {N}", v.len()))
+}
+
+/// The controller input of a recorded cycle (the inverse of [`cycle_message`] for it).
+pub fn controller_input(c: &pb::TransportCycle) -> Result<TransportInput> {
+    Ok(TransportInput {
+        dt: c.dt,
+        q: Joints::from(joints::<7>("q", c.cycle, &c.q)?),
+        dq: Joints::from(joints::<7>("dq", c.cycle, &c.dq)?),
+        wrench: joints::<6>("wrench", c.cycle, &c.wrench)?,
+        wrench_seq: Some(c.netft_seq),
+    })
+}
+
+/// The controller's recorded `(q̇_c, q̈_c)` of a cycle in which it ran.
+pub fn recorded_commands(c: &pb::TransportCycle) -> Result<([f64; 7], [f64; 7])> {
+    Ok((
+        joints("dq_command", c.cycle, &c.dq_command)?,
+        joints("ddq_command", c.cycle, &c.ddq_command)?,
+    ))
+}
+
+/// The command sent in a cycle (empty when none was).
+pub fn sent_command(c: &pb::TransportCycle) -> Result<[f64; 7]> {
+    joints("sent_command", c.cycle, &c.sent_command)
 }
 
 /// The diagnostic signals of one controller step, as written on `/transport/signals` (and
@@ -154,32 +216,7 @@ impl TransportRecorder {
             self.capture.write(self.tf_ch, log_time, &tf)?;
         }
         if let Some(ch) = self.cycle_ch {
-            let msg = pb::TransportCycle {
-                monotonic_ns: r.now_ns,
-                cycle: r.cycle,
-                deadline_ns: r.deadline_ns,
-                lateness_ns: r.lateness_ns,
-                compute_ns: r.compute_ns,
-                dt: r.dt,
-                q: r.q.to_vec(),
-                dq: r.dq.to_vec(),
-                wrench: r.wrench.to_vec(),
-                netft_age_ns: r.netft_age_ns,
-                robot_age_ns: r.robot_age_ns,
-                netft_seq: r.netft_seq,
-                robot_seq: r.robot_seq,
-                controller_ran: r.output.is_some(),
-                dq_command: r
-                    .output
-                    .map(|o| o.dq_command.iter().copied().collect())
-                    .unwrap_or_default(),
-                ddq_command: r
-                    .output
-                    .map(|o| o.ddq_command.iter().copied().collect())
-                    .unwrap_or_default(),
-                sent_command: r.sent.map(|c| c.to_vec()).unwrap_or_default(),
-                supervisor: mode_name(&r.mode).to_owned(),
-            };
+            let msg = cycle_message(r);
             self.capture.write(ch, log_time, &msg)?;
         }
         if let (Some(ch), Some(o)) = (self.signals_ch, r.output) {

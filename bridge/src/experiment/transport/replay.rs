@@ -15,18 +15,12 @@
 use std::collections::{BTreeMap, HashMap};
 
 use anyhow::{Context, Result, bail};
-use controllers::model::Joints;
-use controllers::transport::{TransportController, TransportInput, TransportParams};
+use controllers::transport::{TransportController, TransportParams};
 use prost::Message;
 
-use super::record::signal_values;
+use super::record::{controller_input, recorded_commands, sent_command, signal_values};
 use crate::bitcompare::{Comparer, ReplayReport, read_capture};
 use crate::capture::pb;
-
-fn joints(field: &str, cycle: u64, v: &[f64]) -> Result<[f64; 7]> {
-    <[f64; 7]>::try_from(v)
-        .map_err(|_| anyhow::anyhow!("cycle {cycle}: {field} has {} values, not 7", v.len()))
-}
 
 /// The controller parameters of the run, from the configuration recorded in RunInfo.
 pub fn params_of(info: &pb::RunInfo) -> Result<TransportParams> {
@@ -84,21 +78,8 @@ pub fn replay_transport_bytes(bytes: &[u8]) -> Result<ReplayReport> {
         if !c.controller_ran {
             continue;
         }
-        let input = TransportInput {
-            dt: c.dt,
-            q: Joints::from(joints("q", c.cycle, &c.q)?),
-            dq: Joints::from(joints("dq", c.cycle, &c.dq)?),
-            wrench: <[f64; 6]>::try_from(c.wrench.as_slice()).map_err(|_| {
-                anyhow::anyhow!(
-                    "cycle {}: wrench has {} values, not 6",
-                    c.cycle,
-                    c.wrench.len()
-                )
-            })?,
-            wrench_seq: Some(c.netft_seq),
-        };
-        let recorded_dq = joints("dq_command", c.cycle, &c.dq_command)?;
-        let recorded_ddq = joints("ddq_command", c.cycle, &c.ddq_command)?;
+        let input = controller_input(c)?;
+        let (recorded_dq, recorded_ddq) = recorded_commands(c)?;
         let out = controller.step(&input);
         report.compared += 1;
         let replayed_dq: [f64; 7] = out.dq_command.into();
@@ -112,7 +93,7 @@ pub fn replay_transport_bytes(bytes: &[u8]) -> Result<ReplayReport> {
         cmp.slice("ddq_command", &recorded_ddq, &replayed_ddq);
         // While the supervisor lets the controller through, what was sent is its output.
         if c.supervisor == "running" {
-            let sent = joints("sent_command", c.cycle, &c.sent_command)?;
+            let sent = sent_command(c)?;
             cmp.slice("sent_command", &sent, &replayed_dq);
         }
         if let Some(recorded) = signals.get(&c.monotonic_ns) {
