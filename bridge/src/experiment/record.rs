@@ -44,6 +44,20 @@ pub struct TapReport {
     pub truncated: u64,
 }
 
+impl TapReport {
+    /// The `/raw/taps` record of these counts at `monotonic_ns`.
+    pub fn stats_message(&self, monotonic_ns: u64) -> pb::TapStats {
+        pb::TapStats {
+            monotonic_ns,
+            device: self.device.clone(),
+            rx_frames: self.rx_frames,
+            tx_frames: self.tx_frames,
+            dropped: self.dropped,
+            truncated: self.truncated,
+        }
+    }
+}
+
 /// A tap being drained, with its counts.
 struct TapSink {
     reader: TapReader,
@@ -102,18 +116,7 @@ impl TapSet {
     pub(crate) fn write_stats(&self, capture: &mut Capture, mono: u64, wall: u64) -> Result<()> {
         for t in &self.sinks {
             let r = &t.report;
-            capture.write(
-                self.stats_ch,
-                wall,
-                &pb::TapStats {
-                    monotonic_ns: mono,
-                    device: r.device.clone(),
-                    rx_frames: r.rx_frames,
-                    tx_frames: r.tx_frames,
-                    dropped: r.dropped,
-                    truncated: r.truncated,
-                },
-            )?;
+            capture.write(self.stats_ch, wall, &r.stats_message(mono))?;
         }
         Ok(())
     }

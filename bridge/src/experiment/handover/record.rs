@@ -314,18 +314,7 @@ impl HandoverRecorder {
             return Ok(());
         };
         for r in self.direct.values() {
-            self.capture.write(
-                ch,
-                wall,
-                &pb::TapStats {
-                    monotonic_ns: mono,
-                    device: r.device.clone(),
-                    rx_frames: r.rx_frames,
-                    tx_frames: r.tx_frames,
-                    dropped: r.dropped,
-                    truncated: r.truncated,
-                },
-            )?;
+            self.capture.write(ch, wall, &r.stats_message(mono))?;
         }
         Ok(())
     }
