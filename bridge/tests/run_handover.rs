@@ -88,7 +88,7 @@ calibration_samples = 20
 [safety]
 # The shipped configs keep 3 robot cycles; this VM (2 cores shared with other builds) sometimes
 # delays the unpinned, non-FIFO RT thread by several ms, so the test allows 15 (below the
-# robot's own 20-missed-commands reflex). The check itself is exercised in safety.rs.
+# robot's own 20-missed-commands reflex). The check itself is exercised in safety/franka.rs.
 robot_state_max_age_cycles = {robot_state_max_age_cycles}
 imu_max_age_ms = 100.0
 imu_stop_age_ms = 1000.0

@@ -9,7 +9,7 @@
 //! The runs are real time and share the machine's two cores, so they run one at a time. As in
 //! `run_handover.rs`, the robot-state budget is 15 cycles instead of the shipped 3 (this VM
 //! sometimes delays the unpinned RT thread by several ms; the check itself is exercised in
-//! safety.rs). A nominal run stopped on a stale robot state is run once more only if its
+//! safety/franka.rs). A nominal run stopped on a stale robot state is run once more only if its
 //! capture shows the host paused the loop (a gap of ≥ 8 ms between robot states), at most
 //! three times; so is a nominal run that missed an outcome while the host paused it ≥ 50 ms
 //! (seen in a cold CI run: a 96 ms pause, and the MTw estimate 5.7° off the true hand after it).

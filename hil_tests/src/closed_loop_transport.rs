@@ -1,6 +1,6 @@
 //! Paper B's transport loop closed in process, deterministic, in simulated time: the
 //! [`TransportWorld`] stepped at 1 kHz and `controllers::transport` every T_s with the exact
-//! elapsed time, fed what `bridge run` feeds it (`bridge/src/run/cycle.rs`):
+//! elapsed time, fed what `bridge run` feeds it (`bridge/src/experiment/transport/cycle.rs`):
 //!
 //! - q, q̇ from the latest Sawyer `JointState` (published at `joint_state_rate_hz`, 100 Hz as
 //!   Intera's default and the shipped configs), the wrench from the latest Net F/T record

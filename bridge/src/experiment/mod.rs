@@ -12,7 +12,7 @@
 //! core; in [`replay`] the `bridge replay` entry; in [`lockstep`] the virtual clock's
 //! constants and host-stall model; in [`scenario`] the outcome table of both demos.
 //!
-//! The configuration is parsed into a typed [`Experiment`](crate::config::Experiment), so a
+//! The configuration is parsed into a typed [`crate::config::Experiment`], so a
 //! Sawyer with the handover controller cannot reach [`run`].
 //!
 //! Ctrl-C / SIGTERM, the end of `--seconds` and every safety fault bring the robot to a safe

@@ -109,7 +109,7 @@ pub struct FrankaDecision {
 
 /// The Franka supervisor: checks every robot state, passes the controller's torques (held to
 /// the torque-rate limit) or, after any stop, damps the joints to rest and finishes the motion.
-/// No allocation, no I/O; latched like [`Supervisor`].
+/// No allocation, no I/O; latched like [`super::sawyer::SawyerSupervisor`].
 #[derive(Debug, Clone)]
 pub struct FrankaSupervisor {
     limits: FrankaLimits,

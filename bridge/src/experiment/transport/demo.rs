@@ -256,7 +256,7 @@ pub fn transport_world_config(
 
 /// Starts the Sawyer and Net F/T emulators of `cfg` on the world `world_cfg`: on the
 /// configuration's addresses, or on ephemeral loopback ports when `ephemeral`. The world's
-/// [`hil_tests::plug::SensorModel`] applies the noise and the 73 Hz low-pass; the Net F/T
+/// `hil_tests::plug::SensorModel` applies the noise and the 73 Hz low-pass; the Net F/T
 /// emulator passes the wrench through. Call inside a tokio runtime.
 pub async fn start_transport_emulators(
     cfg: &Config,

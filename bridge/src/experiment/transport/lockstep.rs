@@ -1,4 +1,4 @@
-//! Paper B's transport experiment in lock step: the [`TransportWorld`] (a Sawyer, the guiding
+//! Paper B's transport experiment in lock step: the `TransportWorld` (a Sawyer, the guiding
 //! hand, the F/T signal chain), the Sawyer's robot side ([`SawyerCore`]) and the Net F/T's RDT
 //! service ([`RdtCore`]) on one side of seeded wires; the bridge's [`SawyerSession`] and
 //! [`RdtSession`], its latest-value slots and the transport cycle core
