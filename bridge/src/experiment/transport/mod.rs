@@ -117,26 +117,15 @@ async fn connect(
                     .await
                     .context("the robot did not enable within 2 s")?;
             }
-            let joints = client.joint_states();
-            wait_first_joint_state(joints.clone()).await?;
             let client = Arc::new(client);
-            let c = Arc::clone(&client);
-            spawn_slot_task(joints, move || c.robot_status(), robot_slot);
-            let c = Arc::clone(&client);
-            let sender = spawn_command_sender(
-                move |v| {
-                    let c = Arc::clone(&c);
-                    async move {
-                        c.send_velocity(v)
-                            .await
-                            .map(drop)
-                            .map_err(|e| e.to_string())
-                    }
-                },
+            let sender = start_robot_tasks(
+                Arc::clone(&client),
+                robot_slot,
                 command_slot,
                 rt_cpu,
                 Arc::clone(&commands_sent),
-            )?;
+            )
+            .await?;
             (RobotLink::Udp(client), sender)
         }
         crate::config::SawyerTransport::Ros1 => {
@@ -159,26 +148,15 @@ async fn connect(
                 // Repeated until /robot/state confirms (5 s), as the SDK does.
                 client.enable().await.context("enabling the robot")?;
             }
-            let joints = client.joint_states();
-            wait_first_joint_state(joints.clone()).await?;
             let client = Arc::new(client);
-            let c = Arc::clone(&client);
-            spawn_slot_task(joints, move || c.robot_status(), robot_slot);
-            let c = Arc::clone(&client);
-            let sender = spawn_command_sender(
-                move |v| {
-                    let c = Arc::clone(&c);
-                    async move {
-                        c.send_velocity(v)
-                            .await
-                            .map(drop)
-                            .map_err(|e| e.to_string())
-                    }
-                },
+            let sender = start_robot_tasks(
+                Arc::clone(&client),
+                robot_slot,
                 command_slot,
                 rt_cpu,
                 Arc::clone(&commands_sent),
-            )?;
+            )
+            .await?;
             (RobotLink::Ros1(client), sender)
         }
     };
@@ -218,6 +196,70 @@ async fn wait_first_joint_state(
         .context("no joint state within 2 s")?
         .context("the Sawyer client ended")?;
     Ok(())
+}
+
+/// What the transport needs of a Sawyer client, over UDP or over ROS 1.
+trait SawyerLink: Send + Sync + 'static {
+    fn joint_states(&self) -> tokio::sync::watch::Receiver<Option<drivers::sawyer::JointSample>>;
+    fn robot_status(&self) -> Option<drivers::sawyer::RobotStatus>;
+    fn send_command(
+        &self,
+        velocity: [f64; 7],
+    ) -> impl std::future::Future<Output = Result<(), String>> + Send;
+}
+
+impl SawyerLink for SawyerClient {
+    fn joint_states(&self) -> tokio::sync::watch::Receiver<Option<drivers::sawyer::JointSample>> {
+        SawyerClient::joint_states(self)
+    }
+    fn robot_status(&self) -> Option<drivers::sawyer::RobotStatus> {
+        SawyerClient::robot_status(self)
+    }
+    async fn send_command(&self, velocity: [f64; 7]) -> Result<(), String> {
+        self.send_velocity(velocity)
+            .await
+            .map(drop)
+            .map_err(|e| e.to_string())
+    }
+}
+
+impl SawyerLink for drivers::sawyer::SawyerRos1Client {
+    fn joint_states(&self) -> tokio::sync::watch::Receiver<Option<drivers::sawyer::JointSample>> {
+        drivers::sawyer::SawyerRos1Client::joint_states(self)
+    }
+    fn robot_status(&self) -> Option<drivers::sawyer::RobotStatus> {
+        drivers::sawyer::SawyerRos1Client::robot_status(self)
+    }
+    async fn send_command(&self, velocity: [f64; 7]) -> Result<(), String> {
+        self.send_velocity(velocity)
+            .await
+            .map(drop)
+            .map_err(|e| e.to_string())
+    }
+}
+
+/// Waits for the first joint state of `client`, then feeds the robot slot from it and starts
+/// the command sender on it.
+async fn start_robot_tasks<C: SawyerLink>(
+    client: Arc<C>,
+    robot_slot: crate::rt::SlotWriter<RobotSample>,
+    command_slot: crate::rt::SlotReader<VelocityCommand>,
+    rt_cpu: Option<usize>,
+    commands_sent: Arc<std::sync::atomic::AtomicU64>,
+) -> Result<CommandSender> {
+    let joints = client.joint_states();
+    wait_first_joint_state(joints.clone()).await?;
+    let c = Arc::clone(&client);
+    spawn_slot_task(joints, move || c.robot_status(), robot_slot);
+    spawn_command_sender(
+        move |v| {
+            let c = Arc::clone(&client);
+            async move { c.send_command(v).await }
+        },
+        command_slot,
+        rt_cpu,
+        commands_sent,
+    )
 }
 
 /// Publishes every joint state (with the robot's flags) into the RT thread's slot.
