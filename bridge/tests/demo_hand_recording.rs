@@ -199,9 +199,10 @@ fn the_world_hand_replays_the_recorded_mtw_and_the_report_says_so() {
     assert!(worst < BOUND_RAD, "{worst} rad");
 
     // The controller met it: its MTw angles at the end, the hand at rest on the last sample
-    // for > 1 s, are the recording's last relative orientation. Bound: the demo's own
-    // allowance for the MTw estimate's error against the truth (TRUE_ORIENTATION_ALLOWANCE_DEG,
-    // 2.5°); measured 1.7° after the recording's 62° of turns.
+    // for > 1 s, are the recording's last relative orientation. Bound (ours, from neither the
+    // paper nor the device): the demo's 2.5° allowance for the MTw estimate's error against the
+    // truth (TRUE_ORIENTATION_ALLOWANCE_DEG), itself taken from measured runs; issue 14 item 3
+    // replaces it with a bound from an MTw error model. Measured 1.7° after 62° of turns.
     let bytes = std::fs::read(out.join("handover.mcap")).unwrap();
     let last = mcap::MessageStream::new(&bytes)
         .unwrap()
