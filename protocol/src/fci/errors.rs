@@ -1,6 +1,6 @@
 //! The one error type of every FCI and gripper codec in this module.
 
-use super::command::CommandKind;
+use super::command_kind::CommandKind;
 
 /// Everything that can go wrong while decoding or encoding an FCI or gripper message.
 ///

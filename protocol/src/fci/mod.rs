@@ -37,6 +37,7 @@
 
 mod codec;
 mod command;
+mod command_kind;
 mod errors;
 pub mod fuzz;
 pub mod gripper;
@@ -46,13 +47,13 @@ mod robot_command;
 mod state;
 
 pub use command::{
-    Architecture, AutomaticErrorRecoveryStatus, CommandKind, ConnectRequest, ConnectResponse,
-    ConnectStatus, Deviation, GetCartesianLimitRequest, GetCartesianLimitResponse,
-    GetRobotModelResponse, GetRobotModelStatus, LoadModelLibraryRequest, LoadModelLibraryResponse,
-    LoadModelLibraryStatus, MoveRequest, MoveStatus, Request, Response,
-    SetCollisionBehaviorRequest, SetFiltersRequest, SetGuidingModeRequest, SetLoadRequest,
-    SetterStatus, StopMoveStatus, System,
+    Architecture, AutomaticErrorRecoveryStatus, ConnectRequest, ConnectResponse, ConnectStatus,
+    Deviation, GetCartesianLimitRequest, GetCartesianLimitResponse, GetRobotModelResponse,
+    GetRobotModelStatus, LoadModelLibraryRequest, LoadModelLibraryResponse, LoadModelLibraryStatus,
+    MoveRequest, MoveStatus, Request, Response, SetCollisionBehaviorRequest, SetFiltersRequest,
+    SetGuidingModeRequest, SetLoadRequest, SetterStatus, StopMoveStatus, System,
 };
+pub use command_kind::CommandKind;
 pub use errors::FciError;
 pub use header::{DEFAULT_MAX_MESSAGE, FrameHeader, Framer, Header, RawMessage, TcpFramer};
 pub use modes::{
